@@ -1,0 +1,32 @@
+"""physrig's common ground: the version and the error hierarchy every stage shares.
+
+The stage packages (``tracking``, ``rig``, ``render``, ``pipeline``) may all import
+this package; it imports none of them.
+"""
+
+from physrig._errors import (
+    AssetError,
+    GLPlatformError,
+    InputNotFoundError,
+    MeshFormatError,
+    OutputPathError,
+    PhysrigError,
+    RigFormatError,
+    UnknownExpressionError,
+    VideoWriteError,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    "PhysrigError",
+    "AssetError",
+    "GLPlatformError",
+    "InputNotFoundError",
+    "MeshFormatError",
+    "OutputPathError",
+    "RigFormatError",
+    "UnknownExpressionError",
+    "VideoWriteError",
+]

@@ -1,0 +1,17 @@
+"""Render: the offscreen face renderer (pyrender on EGL/OSMesa) and the MP4 writer."""
+
+from render._gl import choose_platform
+from render._renderer import Camera, FaceRenderer, RenderOptions, RenderResult, frame_camera, iris_texture
+from render._video import Mp4Writer, even_size
+
+__all__ = [
+    "Camera",
+    "FaceRenderer",
+    "Mp4Writer",
+    "RenderOptions",
+    "RenderResult",
+    "choose_platform",
+    "even_size",
+    "frame_camera",
+    "iris_texture",
+]

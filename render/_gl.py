@@ -1,0 +1,110 @@
+"""The one place that chooses the OpenGL platform, before anything imports OpenGL.
+
+PyOpenGL fixes its platform (``PYOPENGL_PLATFORM``) at its first import, so the choice
+is made here, once per process: what ``PHYSRIG_GL`` or ``PYOPENGL_PLATFORM`` says, else
+EGL if a device can be initialized (Mesa's surfaceless/llvmpipe device counts), else
+OSMesa. Every module that needs pyrender gets it from :func:`load`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import functools
+import os
+import sys
+from types import ModuleType
+
+from physrig import GLPlatformError
+
+PLATFORMS = ("egl", "osmesa")
+SYSTEM_PACKAGES = "libegl1 libgl1 libxrender1 libosmesa6"
+_EGL_PLATFORM_DEVICE_EXT = 0x313F
+
+
+def _egl_usable() -> bool:
+    """Whether EGL can initialize a display on some device (checked with ctypes, not PyOpenGL)."""
+    name = ctypes.util.find_library("EGL") or "libEGL.so.1"
+    try:
+        egl = ctypes.CDLL(name)
+    except OSError:
+        return False
+    egl.eglGetProcAddress.restype = ctypes.c_void_p
+    egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+    query = egl.eglGetProcAddress(b"eglQueryDevicesEXT")
+    get_display = egl.eglGetProcAddress(b"eglGetPlatformDisplayEXT")
+    if not query or not get_display:
+        return False
+    query_devices = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int))(query)
+    platform_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p)(get_display)
+    count = ctypes.c_int(0)
+    if not query_devices(0, None, ctypes.byref(count)) or count.value < 1:
+        return False
+    devices = (ctypes.c_void_p * count.value)()
+    if not query_devices(count.value, devices, ctypes.byref(count)):
+        return False
+    display = platform_display(_EGL_PLATFORM_DEVICE_EXT, devices[0], None)
+    if not display:
+        return False
+    egl.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+    egl.eglTerminate.argtypes = [ctypes.c_void_p]
+    major, minor = ctypes.c_int(), ctypes.c_int()
+    ok = bool(egl.eglInitialize(display, ctypes.byref(major), ctypes.byref(minor)))
+    if ok:
+        egl.eglTerminate(display)
+    return ok
+
+
+def _osmesa_usable() -> bool:
+    name = ctypes.util.find_library("OSMesa") or "libOSMesa.so.8"
+    try:
+        ctypes.CDLL(name)
+    except OSError:
+        return False
+    return True
+
+
+def requested_platform() -> str | None:
+    """The platform the environment asks for (``PHYSRIG_GL``, then ``PYOPENGL_PLATFORM``), if any."""
+    want = os.environ.get("PHYSRIG_GL") or os.environ.get("PYOPENGL_PLATFORM")
+    if not want:
+        return None
+    want = want.strip().lower()
+    if want not in PLATFORMS:
+        raise GLPlatformError(f"PHYSRIG_GL/PYOPENGL_PLATFORM is {want!r}; expected one of {', '.join(PLATFORMS)}")
+    return want
+
+
+@functools.lru_cache(maxsize=None)
+def choose_platform() -> str:
+    """The OpenGL platform this process uses (sets ``PYOPENGL_PLATFORM`` the first time).
+
+    Raises
+    ------
+    GLPlatformError
+        If the platform asked for, or both, cannot be used.
+    """
+    want = requested_platform()
+    if want == "egl" and not _egl_usable():
+        raise GLPlatformError(f"EGL was asked for but no EGL device can be initialized; install {SYSTEM_PACKAGES} or set PHYSRIG_GL=osmesa")
+    if want == "osmesa" and not _osmesa_usable():
+        raise GLPlatformError("OSMesa was asked for but libOSMesa is missing; install libosmesa6 (Debian) or set PHYSRIG_GL=egl")
+    if want is None:
+        if _egl_usable():
+            want = "egl"
+        elif _osmesa_usable():
+            want = "osmesa"
+        else:
+            raise GLPlatformError(f"no headless OpenGL: neither EGL nor OSMesa works; install the Debian packages {SYSTEM_PACKAGES}")
+    if "OpenGL" in sys.modules and os.environ.get("PYOPENGL_PLATFORM", want) != want:
+        raise GLPlatformError("OpenGL was imported before physrig chose its platform; import render first")
+    os.environ["PYOPENGL_PLATFORM"] = want
+    return want
+
+
+def load() -> ModuleType:
+    """Choose the platform, then import and return physrig's pyrender extension module."""
+    choose_platform()
+    from render import _pyrender_ext
+
+    return _pyrender_ext

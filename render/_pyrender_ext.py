@@ -1,0 +1,121 @@
+"""pyrender, with the two fixes physrig needs and in-place vertex updates.
+
+Imported only through :func:`render._gl.load`, after the OpenGL platform is chosen.
+
+1. Stable shader cache. pyrender keys its shader programs by
+   ``OpenGL.contextdata.getContext()``; under OSMesa PyOpenGL returns a new object on
+   every call, so every frame misses the cache, compiles the shaders again and leaks
+   (about 3.4 MB a frame). A renderer here owns exactly one context, so the key is the
+   shader files and defines alone.
+2. Anti-aliasing as a choice. pyrender always renders offscreen (EGL) into a 4× MSAA
+   framebuffer (about 48 ms against 28 ms for 640×480 on llvmpipe); the sample count
+   here is a parameter, 0 meaning none.
+3. :func:`update_vertices` rewrites a primitive's vertex buffer with ``glBufferSubData``:
+   pyrender uploads buffers once, so assigning ``primitive.positions`` later has no
+   effect on what is drawn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyrender
+from OpenGL import GL
+from pyrender.shader_program import ShaderProgramCache
+
+__all__ = ["pyrender", "OffscreenRenderer", "update_vertices", "vertex_layout"]
+
+
+class _StableProgramCache(ShaderProgramCache):
+    """A program cache for a renderer that owns one OpenGL context."""
+
+    def __init__(self, shader_dir=None):
+        super().__init__(shader_dir)
+        self._by_source: dict = {}
+
+    def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+        key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
+        program = self._by_source.get(key)
+        if program is None:
+            program = super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+            self._by_source[key] = program
+        return program
+
+    def clear(self):
+        super().clear()
+        self._by_source = {}
+
+
+class _Renderer(pyrender.Renderer):
+    def __init__(self, viewport_width, viewport_height, point_size=1.0, samples=4):
+        super().__init__(viewport_width, viewport_height, point_size)
+        self._program_cache = _StableProgramCache()
+        self._samples = int(samples)
+
+    def _configure_main_framebuffer(self):
+        fresh = self._main_fb is None or self._main_fb_dims != (self.viewport_width, self.viewport_height)
+        super()._configure_main_framebuffer()
+        if fresh and self._samples != 4:
+            # Re-specify the multisample attachments pyrender just made with 4 samples.
+            w, h = self.viewport_width, self.viewport_height
+            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_cb_ms)
+            GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, self._samples, GL.GL_RGBA, w, h)
+            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_db_ms)
+            GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, self._samples, GL.GL_DEPTH_COMPONENT24, w, h)
+
+
+class OffscreenRenderer(pyrender.OffscreenRenderer):
+    """pyrender's offscreen renderer with a stable shader cache and a chosen MSAA sample count.
+
+    ``samples`` applies where pyrender renders into a framebuffer (EGL); OSMesa draws
+    into its own buffer, without multisampling.
+    """
+
+    def __init__(self, viewport_width, viewport_height, samples=0):
+        self._samples = int(samples)
+        super().__init__(viewport_width, viewport_height)
+
+    def _create(self):
+        super()._create()
+        self._renderer = _Renderer(self.viewport_width, self.viewport_height, samples=self._samples)
+
+    def make_current(self):
+        self._platform.make_current()
+
+
+def vertex_layout(primitive: "pyrender.Primitive") -> list[tuple[str, int]]:
+    """The interleaved attributes of a primitive's vertex buffer, in pyrender's order.
+
+    Mirrors ``pyrender.Primitive._add_to_context``: positions, normals, tangents,
+    texcoord_0, texcoord_1, color_0, each present only when set.
+    """
+    layout = [("positions", 3)]
+    for name, size in (("normals", 3), ("tangents", 4), ("texcoord_0", 2), ("texcoord_1", 2), ("color_0", 4)):
+        if getattr(primitive, name) is not None:
+            layout.append((name, size))
+    return layout
+
+
+def update_vertices(primitive: "pyrender.Primitive", positions: np.ndarray, normals: np.ndarray | None) -> None:
+    """Overwrite an uploaded primitive's positions (and normals) in its vertex buffer.
+
+    The primitive must already be in the current context (rendered once).
+
+    Parameters
+    ----------
+    positions : ndarray, (n, 3)
+        New positions in the primitive's model space.
+    normals : ndarray, (n, 3) or None
+        New unit normals, if the primitive has normals.
+    """
+    columns = []
+    for name, _ in vertex_layout(primitive):
+        if name == "positions":
+            columns.append(positions)
+        elif name == "normals" and normals is not None:
+            columns.append(normals)
+        else:
+            columns.append(getattr(primitive, name))
+    data = np.ascontiguousarray(np.hstack(columns), dtype=np.float32)
+    GL.glBindBuffer(GL.GL_ARRAY_BUFFER, primitive._buffers[0])
+    GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
+    GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)

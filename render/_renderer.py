@@ -1,0 +1,287 @@
+"""The offscreen face renderer: a deforming rig mesh on pyrender, lit and framed.
+
+The scene is built once: one primitive per rig part (skin, eyes, teeth, tongue) with
+its material, three-point lighting and a camera framed on the head. Each frame only
+rewrites the vertex buffers (positions and smooth normals) and the head's pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from physrig import GLPlatformError
+from render import _gl
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How frames are rendered.
+
+    Attributes
+    ----------
+    width, height : int
+        Frame size in pixels.
+    samples : int
+        MSAA samples (EGL only; 0 = no anti-aliasing, the fastest).
+    yfov_deg : float
+        Vertical field of view of the camera, degrees.
+    margin : float
+        How much larger than the head the framed view is (1 = touching the edges).
+    background : tuple of float
+        Background colour, RGB in [0, 1].
+    """
+
+    width: int = 640
+    height: int = 480
+    samples: int = 0
+    yfov_deg: float = 25.0
+    margin: float = 1.25
+    background: tuple[float, float, float] = (0.16, 0.17, 0.20)
+
+    def __post_init__(self) -> None:
+        if self.width < 16 or self.height < 16 or self.width > 8192 or self.height > 8192:
+            raise ValueError(f"frame size must be between 16 and 8192 pixels a side, found {self.width}x{self.height}")
+        if self.samples not in (0, 2, 4, 8):
+            raise ValueError(f"samples must be 0, 2, 4 or 8, found {self.samples}")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera (OpenGL convention: it looks down its own -Z, +Y up).
+
+    Attributes
+    ----------
+    yfov : float
+        Vertical field of view, radians.
+    width, height : int
+        Image size, pixels.
+    pose : ndarray, float64, (4, 4)
+        Camera-to-world transform, world in metres.
+    """
+
+    yfov: float
+    width: int
+    height: int
+    pose: np.ndarray = field(repr=False)
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length in pixels (square pixels, principal point at the centre)."""
+        return 0.5 * self.height / math.tan(0.5 * self.yfov)
+
+    def intrinsics(self) -> np.ndarray:
+        """``K`` (3, 3) mapping camera-space (x right, y down, z forward) to pixels."""
+        f = self.focal_px
+        return np.array([[f, 0.0, 0.5 * self.width], [0.0, f, 0.5 * self.height], [0.0, 0.0, 1.0]])
+
+    def project(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project world points to pixels.
+
+        Parameters
+        ----------
+        X : ndarray, (n, 3)
+            World positions, metres.
+
+        Returns
+        -------
+        uv : ndarray, float64, (n, 2)
+            Pixel coordinates (x right, y down; pixel centres at integers + 0.5).
+        depth : ndarray, float64, (n,)
+            Distance in front of the camera along its axis, metres.
+        """
+        world_to_cam = np.linalg.inv(self.pose)
+        Xc = X @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
+        depth = -Xc[:, 2]
+        f = self.focal_px
+        uv = np.stack([0.5 * self.width + f * Xc[:, 0] / depth, 0.5 * self.height - f * Xc[:, 1] / depth], axis=1)
+        return uv, depth
+
+
+def frame_camera(V: np.ndarray, options: RenderOptions) -> Camera:
+    """A camera on +Z looking at the centre of ``V``'s bounding box, fitting it with a margin."""
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    half_h = 0.5 * (hi[1] - lo[1]) * options.margin
+    half_w = 0.5 * (hi[0] - lo[0]) * options.margin
+    yfov = math.radians(options.yfov_deg)
+    tan_y = math.tan(0.5 * yfov)
+    tan_x = tan_y * options.width / options.height
+    distance = max(half_h / tan_y, half_w / tan_x) + 0.5 * (hi[2] - lo[2])
+    pose = np.eye(4)
+    pose[:3, 3] = centre + np.array([0.0, 0.0, distance])
+    return Camera(yfov, options.width, options.height, pose)
+
+
+def iris_texture(size: int = 256) -> np.ndarray:
+    """An eye texture for a front planar projection: sclera, iris, pupil (uint8 RGB, (size, size, 3)).
+
+    The iris spans radius 0.25 of the texture (about half the eyeball's radius, as in a
+    human eye: iris 12 mm across, eyeball 24 mm).
+    """
+    y, x = np.mgrid[0:size, 0:size]
+    r = np.hypot(x - size / 2 + 0.5, y - size / 2 + 0.5) / size
+    theta = np.arctan2(y - size / 2, x - size / 2)
+    img = np.empty((size, size, 3))
+    img[:] = (0.93, 0.91, 0.88)
+    iris = r < 0.25
+    streaks = 0.85 + 0.15 * np.cos(theta * 37) * np.cos(theta * 11)
+    shade = (0.30 + 0.25 * (r / 0.25)) * streaks
+    img[iris] = np.stack([0.45 * shade, 0.30 * shade, 0.16 * shade], axis=-1)[iris]
+    img[(r > 0.23) & iris] *= 0.5  # limbal ring
+    img[r < 0.10] = (0.02, 0.02, 0.02)
+    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def _eye_texcoords(V: np.ndarray) -> np.ndarray:
+    """Front planar UVs of an eyeball's vertices (the back maps to a sclera corner)."""
+    centre = V.mean(axis=0)
+    local = V - centre
+    radius = np.linalg.norm(local, axis=1).max()
+    uv = np.stack([0.5 + local[:, 0] / (2 * radius), 0.5 - local[:, 1] / (2 * radius)], axis=1)
+    uv[local[:, 2] < 0] = (0.02, 0.02)
+    return uv
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """One rendered frame.
+
+    Attributes
+    ----------
+    color : ndarray, uint8, (H, W, 3)
+        RGB image.
+    depth : ndarray, float32, (H, W)
+        Distance from the camera along its axis, metres; 0 where nothing was drawn.
+    """
+
+    color: np.ndarray
+    depth: np.ndarray
+
+
+class FaceRenderer:
+    """Renders a deforming rig mesh offscreen. Use as a context manager.
+
+    Parameters
+    ----------
+    rest : ndarray, float64, (n, 3)
+        Rest vertex positions (metres); frame the camera and the eye UVs on them.
+    faces : ndarray, int64, (m, 3)
+    face_part : ndarray, int64, (m,)
+    part_names : list of str
+        Each part gets its material (:func:`rig.part_material`); ``eye*`` parts also
+        the iris texture.
+    options : RenderOptions
+    camera : Camera, optional
+        Defaults to :func:`frame_camera` on ``rest``.
+    """
+
+    def __init__(self, rest, faces, face_part, part_names, options: RenderOptions = RenderOptions(), camera: Camera | None = None):
+        from rig import part_material, vertex_normals  # rig is an earlier stage: render may use it
+
+        self._vertex_normals = vertex_normals
+        ext = _gl.load()
+        self.platform = _gl.choose_platform()
+        pr = ext.pyrender
+        self._ext = ext
+        self.options = options
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.camera = camera or frame_camera(np.asarray(rest, dtype=np.float64), options)
+        rest = np.asarray(rest, dtype=np.float64)
+        normals, _ = vertex_normals(rest, self.faces)
+        self._parts: list[tuple[np.ndarray, object]] = []
+        primitives = []
+        for k, part in enumerate(part_names):
+            tris = self.faces[np.asarray(face_part) == k]
+            if len(tris) == 0:
+                continue
+            ids = np.unique(tris)
+            local = np.searchsorted(ids, tris)
+            color, rough = part_material(part)
+            texcoord, texture = None, None
+            if part.startswith("eye"):
+                texcoord = _eye_texcoords(rest[ids])
+                texture = pr.Texture(source=iris_texture(), source_channels="RGB")
+            material = pr.MetallicRoughnessMaterial(
+                baseColorFactor=(*color, 1.0), metallicFactor=0.0, roughnessFactor=rough,
+                baseColorTexture=texture,
+            )
+            prim = pr.Primitive(
+                positions=rest[ids].astype(np.float32), normals=normals[ids].astype(np.float32),
+                texcoord_0=None if texcoord is None else texcoord.astype(np.float32),
+                indices=local.astype(np.uint32), material=material, mode=4,
+            )
+            primitives.append(prim)
+            self._parts.append((ids, prim))
+        self._scene = pr.Scene(bg_color=(*options.background, 1.0), ambient_light=(0.12, 0.12, 0.12))
+        self._node = self._scene.add(pr.Mesh(primitives=primitives))
+        cam = pr.PerspectiveCamera(yfov=self.camera.yfov, aspectRatio=options.width / options.height, znear=0.05, zfar=10.0)
+        self._scene.add(cam, pose=self.camera.pose)
+        target = self.camera.pose[:3, 3] - np.array([0.0, 0.0, 1.0])
+        for direction, intensity in (((0.6, 0.5, 1.0), 3.2), ((-0.8, 0.1, 0.8), 1.3), ((0.0, 0.6, -1.0), 2.0)):
+            self._scene.add(pr.DirectionalLight(color=np.ones(3), intensity=intensity), pose=_look_from(np.asarray(direction, float), target))
+        try:
+            self._renderer = ext.OffscreenRenderer(options.width, options.height, samples=options.samples)
+        except Exception as exc:  # pyrender raises bare errors when the context cannot be made
+            raise GLPlatformError(
+                f"cannot create an offscreen OpenGL context on {self.platform} ({type(exc).__name__}: {exc}); "
+                f"try PHYSRIG_GL={'osmesa' if self.platform == 'egl' else 'egl'}"
+            ) from None
+        self._uploaded = False
+
+    def render(self, V: np.ndarray, head_pose: np.ndarray | None = None) -> RenderResult:
+        """Render the mesh with vertex positions ``V``.
+
+        Parameters
+        ----------
+        V : ndarray, float, (n, 3)
+            Vertex positions in the rig's space, metres.
+        head_pose : ndarray, (4, 4), optional
+            Rigid transform of the head, rig space to world space.
+
+        Returns
+        -------
+        RenderResult
+        """
+        if self._renderer is None:
+            raise RuntimeError("the renderer is closed")
+        V = np.asarray(V, dtype=np.float64)
+        pose = np.eye(4) if head_pose is None else np.asarray(head_pose, dtype=np.float64)
+        self._scene.set_pose(self._node, pose)
+        normals, _ = self._vertex_normals(V, self.faces)
+        if self._uploaded:
+            self._renderer.make_current()
+            for ids, prim in self._parts:
+                self._ext.update_vertices(prim, V[ids], normals[ids])
+        else:  # the first render uploads the buffers
+            for ids, prim in self._parts:
+                prim.positions = V[ids].astype(np.float32)
+                prim.normals = normals[ids].astype(np.float32)
+        color, depth = self._renderer.render(self._scene)
+        self._uploaded = True
+        return RenderResult(np.ascontiguousarray(color[..., :3]), depth)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.delete()
+            self._renderer = None
+
+    def __enter__(self) -> "FaceRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _look_from(direction: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Pose of a light shining from ``direction`` (towards the head) onto ``target``."""
+    z = direction / np.linalg.norm(direction)  # a light shines down its own -Z
+    up = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.95 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([x, y, z], axis=1)
+    pose[:3, 3] = target + z
+    return pose

@@ -1,0 +1,107 @@
+"""The MP4 writer: H.264 (libx264 inside PyAV's wheel), yuv420p, ``+faststart``, atomic."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from physrig import OutputPathError, VideoWriteError
+
+
+def even_size(width: int, height: int) -> tuple[int, int]:
+    """The frame size yuv420p can hold: each side rounded up to even."""
+    return width + (width % 2), height + (height % 2)
+
+
+class Mp4Writer:
+    """Encode RGB frames to an H.264 MP4. Use as a context manager.
+
+    The file is written to a temporary name beside ``path`` and renamed once the encoder
+    is flushed and the container closed; if the block raises, the temporary file is
+    removed and nothing appears at ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mp4`` to write.
+    fps : float
+        Frame rate (frames are evenly spaced at ``1 / fps``).
+    width, height : int
+        Size of the frames that will be written; odd sides are padded by one pixel
+        (edge replicated), since yuv420p needs even sizes.
+    crf : int
+        x264 constant rate factor (lower is better quality; 18 is visually lossless).
+    """
+
+    def __init__(self, path: str | Path, fps: float, width: int, height: int, crf: int = 18, preset: str = "veryfast"):
+        if not fps > 0:
+            raise ValueError(f"fps must be positive, found {fps}")
+        self.path = Path(path)
+        self.size = (int(width), int(height))
+        self.frames = 0
+        if self.path.is_dir():
+            raise OutputPathError(f"video output {self.path} is a directory; give a file name")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputPathError(f"cannot create the directory for {self.path}: {exc.strerror}; choose another path") from None
+        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        try:
+            self._container = av.open(str(self._tmp), mode="w", format="mp4", options={"movflags": "+faststart"})
+        except (OSError, av.FFmpegError) as exc:
+            raise OutputPathError(f"cannot write video {self.path}: {getattr(exc, 'strerror', None) or exc}; choose another path") from None
+        rate = Fraction(fps).limit_denominator(1001)
+        self._stream = self._container.add_stream("libx264", rate=rate)
+        w, h = even_size(*self.size)
+        self._stream.width, self._stream.height = w, h
+        self._stream.pix_fmt = "yuv420p"
+        self._stream.options = {"crf": str(crf), "preset": preset}
+        self._pad = (h - self.size[1], w - self.size[0])
+
+    def write(self, rgb: np.ndarray) -> None:
+        """Encode one frame, uint8 RGB ``(height, width, 3)``."""
+        if rgb.shape != (self.size[1], self.size[0], 3) or rgb.dtype != np.uint8:
+            raise ValueError(f"expected a uint8 frame of shape {(self.size[1], self.size[0], 3)}, found {rgb.dtype} {rgb.shape}")
+        if any(self._pad):
+            rgb = np.pad(rgb, ((0, self._pad[0]), (0, self._pad[1]), (0, 0)), mode="edge")
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+        frame.pts = self.frames
+        try:
+            for packet in self._stream.encode(frame):
+                self._container.mux(packet)
+        except (OSError, av.FFmpegError) as exc:
+            raise VideoWriteError(f"encoding frame {self.frames} of {self.path} failed: {exc}") from None
+        self.frames += 1
+
+    def close(self, keep: bool = True) -> None:
+        """Flush and close; rename to the final path if ``keep`` (else delete)."""
+        if self._container is None:
+            return
+        try:
+            if keep:
+                for packet in self._stream.encode(None):
+                    self._container.mux(packet)
+            self._container.close()
+            self._container = None
+            if keep:
+                os.replace(self._tmp, self.path)
+        except (OSError, av.FFmpegError) as exc:
+            raise VideoWriteError(f"finishing {self.path} failed: {exc}") from None
+        finally:
+            if self._container is not None:
+                with contextlib.suppress(Exception):
+                    self._container.close()
+                self._container = None
+            with contextlib.suppress(FileNotFoundError):
+                self._tmp.unlink()
+
+    def __enter__(self) -> "Mp4Writer":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(keep=exc_type is None)

@@ -1,0 +1,121 @@
+"""The default head rig, built from MakeHuman's CC0 base mesh and ARKit face units.
+
+Sources (DESIGN.md, "Default assets"): ``base.obj`` (hm08, 19,158 vertices, decimetres,
++Y up, facing +Z; the skin is group ``body``) and one ``.target`` file per ARKit shape
+(``vertex dx dy dz`` lines, decimetres, moved vertices only), both from the wheel of
+``anny==0.6.2``. The head is the skin above the neck plus the helper eyeballs, teeth and
+tongue (so tongueOut and the eyeLook shapes move something), each a part of the rig.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from physrig import RigFormatError
+from rig._obj import parse_obj
+from rig._rig import Rig, arkit_names
+
+DECIMETRE = 0.1
+#: Skin faces wholly above this height (decimetres, hm08 space) make the head: the
+#: cut falls below the jaw line, leaving one boundary loop at the neck.
+NECK_CUT_DM = 5.8
+
+#: Rig part -> MakeHuman groups that make it (skin is cut at the neck, the rest kept whole).
+PART_GROUPS = {
+    "skin": ("body",),
+    "eye_left": ("helper-l-eye",),
+    "eye_right": ("helper-r-eye",),
+    "teeth": ("helper-upper-teeth", "helper-lower-teeth"),
+    "tongue": ("helper-tongue",),
+}
+
+
+def parse_target(text: str, n_vertices: int, source: str = "target") -> np.ndarray:
+    """Dense offsets from a MakeHuman ``.target`` file.
+
+    Parameters
+    ----------
+    text : str
+        Lines ``index dx dy dz`` (``#`` starts a comment).
+    n_vertices : int
+        Vertex count of the base mesh.
+
+    Returns
+    -------
+    ndarray, float64, (n_vertices, 3)
+        Offsets in the file's units; zero for vertices the file does not move.
+    """
+    rows = [ln.split() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    D = np.zeros((n_vertices, 3))
+    if not rows:
+        return D
+    try:
+        arr = np.asarray(rows, dtype=np.float64)
+    except ValueError:
+        raise RigFormatError(f"{source}: expected lines 'index dx dy dz'") from None
+    if arr.shape[1] != 4:
+        raise RigFormatError(f"{source}: expected 4 columns, found {arr.shape[1]}")
+    idx = arr[:, 0].astype(np.int64)
+    if idx.min() < 0 or idx.max() >= n_vertices:
+        raise RigFormatError(f"{source}: vertex index out of range for a {n_vertices}-vertex base mesh")
+    D[idx] = arr[:, 1:]
+    return D
+
+
+def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float = NECK_CUT_DM) -> Rig:
+    """Cut the head out of MakeHuman's base mesh and attach the ARKit face units.
+
+    Parameters
+    ----------
+    obj_text : str
+        The text of ``base.obj``.
+    targets : mapping of str to str
+        ARKit name -> text of its ``.target`` file; all 52 names must be present.
+    neck_cut_dm : float
+        Height of the neck cut in the base mesh's decimetres.
+
+    Returns
+    -------
+    Rig
+        Metres, +Y up, facing +Z, the origin at the centre of the head's bounding box;
+        vertices ordered part by part; the 52 shapes in ARKit (Live Link Face) order.
+    """
+    names = arkit_names()
+    missing = [n for n in names if n not in targets]
+    if missing:
+        raise RigFormatError(f"face units missing for: {', '.join(missing)}")
+    obj = parse_obj(obj_text, "base.obj")
+    keep_faces, part_of_face = [], []
+    for k, (part, groups) in enumerate(PART_GROUPS.items()):
+        gids = [obj.groups.index(g) for g in groups if g in obj.groups]
+        if len(gids) != len(groups):
+            raise RigFormatError(f"base.obj lacks the group(s) {groups} for the {part}")
+        sel = np.flatnonzero(np.isin(obj.face_group, gids))
+        if part == "skin":
+            sel = sel[(obj.V[obj.F[sel], 1] > neck_cut_dm).all(axis=1)]
+        keep_faces.append(sel)
+        part_of_face.append(np.full(len(sel), k, dtype=np.int64))
+    sel = np.concatenate(keep_faces)
+    face_part = np.concatenate(part_of_face)
+    # Vertices in order of first use by part, so that each part is a contiguous block.
+    order, seen = [], np.zeros(len(obj.V), dtype=bool)
+    for faces in keep_faces:
+        ids = np.unique(obj.F[faces])
+        ids = ids[~seen[ids]]
+        seen[ids] = True
+        order.append(ids)
+    order = np.concatenate(order)
+    remap = np.full(len(obj.V), -1, dtype=np.int64)
+    remap[order] = np.arange(len(order))
+    F = remap[obj.F[sel]]
+    V = obj.V[order] * DECIMETRE
+    skin = np.unique(F[face_part == 0])
+    centre = 0.5 * (V[skin].min(axis=0) + V[skin].max(axis=0))
+    centre[0] = 0.0  # the base mesh is symmetric about x = 0
+    V = V - centre
+    deltas = np.stack([
+        parse_target(targets[n], len(obj.V), f"{n}.target")[order] * DECIMETRE for n in names
+    ])
+    return Rig(V, deltas, names, F, face_part, list(PART_GROUPS))

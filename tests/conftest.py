@@ -1,0 +1,52 @@
+"""Shared fixtures: the default head rig (built by `physrig assets`) and a CLI runner."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def default_rig():
+    from pipeline import default_rig_path
+    from rig import load_rig
+
+    return load_rig(default_rig_path())
+
+
+@pytest.fixture(scope="session")
+def default_rig_path():
+    from pipeline import default_rig_path
+
+    return default_rig_path()
+
+
+def run_physrig(*args: str, env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    """Run the ``physrig`` command (this interpreter's) and capture its output."""
+    full_env = dict(os.environ)
+    full_env.update(env or {})
+    return subprocess.run([sys.executable, "-m", "pipeline", *map(str, args)], capture_output=True, text=True,
+                          env=full_env, timeout=timeout)
+
+
+@pytest.fixture
+def physrig():
+    return run_physrig
+
+
+def assert_clean_failure(proc: subprocess.CompletedProcess, match: str) -> None:
+    """A bad-input failure: non-zero exit, one line on stderr naming the problem, no traceback."""
+    import re
+
+    assert proc.returncode != 0, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert re.search(match, lines[0]), lines[0]
+
+
+REPO = Path(__file__).resolve().parents[1]

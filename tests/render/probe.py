@@ -1,0 +1,117 @@
+"""Render the default head under one OpenGL platform and print measurements as JSON.
+
+Run as ``python -m tests.render.probe --platform osmesa``: the platform is fixed per
+process, so tests of each platform run this in a subprocess of their own. The numbers
+it prints are compared against independent expectations by ``test_renderer.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+
+def rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError("no VmRSS")
+
+
+def rasterize(uv, faces, width, height):
+    """Coverage mask of projected triangles by OpenCV's scan converter (1/8-pixel precision)."""
+    import cv2
+    import numpy as np
+
+    mask = np.zeros((height, width), np.uint8)
+    # OpenCV puts pixel centres at integers; physrig's projection at integers + 0.5.
+    pts = np.round((uv[faces] - 0.5) * 8).astype(np.int32)
+    for tri in pts:  # one at a time: fillPoly on many contours would cancel overlaps
+        cv2.fillConvexPoly(mask, tri, 1, lineType=cv2.LINE_8, shift=3)
+    return mask.astype(bool)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--platform", required=True)
+    ap.add_argument("--frames", type=int, default=0, help="frames for the memory measurement")
+    ap.add_argument("--size", default="640x480")
+    args = ap.parse_args()
+    os.environ["PHYSRIG_GL"] = args.platform
+
+    import numpy as np
+
+    from pipeline import default_rig_path, head_turn
+    from render import FaceRenderer, RenderOptions
+    from rig import load_rig
+
+    rig = load_rig(default_rig_path())
+    w, h = (int(v) for v in args.size.split("x"))
+    out = {}
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(w, h)) as r:
+        out["platform"] = r.platform
+        cam = r.camera
+        checks = {"neutral": (np.zeros(52), np.eye(4)), "jaw_open_turned": (None, head_turn(30, 30.0, 20.0)[7])}
+        checks["jaw_open_turned"] = (np.eye(52)[rig.index("jawOpen")], checks["jaw_open_turned"][1])
+        for name, (weights, pose) in checks.items():
+            V = rig.evaluate(weights)
+            res = r.render(V, pose)
+            world = V @ pose[:3, :3].T + pose[:3, 3]
+            uv, _ = cam.project(world)
+            gl_mask = res.depth > 0
+            cv_mask = rasterize(uv, rig.faces, w, h)
+            ys, xs = np.nonzero(gl_mask)
+            rest_mask = rasterize(cam.project(rig.neutral @ pose[:3, :3].T + pose[:3, 3])[0], rig.faces, w, h)
+            entry = {
+                "iou": float((gl_mask & cv_mask).sum() / (gl_mask | cv_mask).sum()),
+                # Where the deformation changed the silhouette, which shape did GL draw?
+                "changed_pixels": int((cv_mask != rest_mask).sum()),
+                "agreement_where_changed": float((gl_mask == cv_mask)[cv_mask != rest_mask].mean())
+                if (cv_mask != rest_mask).any() else 1.0,
+                "area_fraction": float(gl_mask.mean()),
+                "centre_offset": [float(xs.mean() / w - 0.5), float(ys.mean() / h - 0.5)],
+            }
+            if name == "neutral":
+                lum = res.color.astype(float) @ [0.299, 0.587, 0.114]
+                skin = rig.vertices_of_part("skin")
+                eyes = []
+                for part in ("eye_left", "eye_right"):
+                    ids = rig.vertices_of_part(part)
+                    pupil = ids[np.argmax(V[ids, 2])]
+                    x, y = uv[pupil].astype(int)
+                    eyes.append(float(lum[y - 1:y + 2, x - 1:x + 2].mean()))
+                # Skin on the forehead: the front-most midline vertex 4 cm above the eyes.
+                eye_y = V[rig.vertices_of_part("eye_left"), 1].mean()
+                band = skin[(np.abs(V[skin, 0]) < 0.005) & (np.abs(V[skin, 1] - eye_y - 0.04) < 0.005)]
+                fx, fy = uv[band[np.argmax(V[band, 2])]].astype(int)
+                entry["eye_luminance"] = eyes
+                entry["skin_luminance"] = float(lum[fy - 1:fy + 2, fx - 1:fx + 2].mean())
+            out[name] = entry
+    # Anti-aliasing: pixels drawn with background depth but not background colour are
+    # partial coverage, which only multisampling produces.
+    out["aa_blended"] = {}
+    for samples in (0, 4):
+        with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names,
+                          RenderOptions(320, 240, samples=samples)) as r:
+            res = r.render(rig.neutral)
+        bg = res.color[0, 0].astype(int)
+        blended = (res.depth == 0) & (np.abs(res.color.astype(int) - bg).sum(axis=2) > 6)
+        out["aa_blended"][str(samples)] = int(blended.sum())
+    if args.frames:  # memory over many frames of a deforming, turning head
+        with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(w, h)) as r:
+            poses = head_turn(args.frames, 30.0, 10.0)
+            k = rig.index("jawOpen")
+            for i in range(args.frames):
+                a = np.zeros(52)
+                a[k] = 0.5 + 0.5 * np.sin(i / 7.0)
+                r.render(rig.evaluate(a), poses[i])
+                if i == 19:
+                    out["rss_after_20_mb"] = rss_mb()
+            out["rss_after_all_mb"] = rss_mb()
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""The offscreen renderer, checked against an independent rasterization, on both platforms."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO
+
+PLATFORMS = ["egl", "osmesa"]
+FRAMES = 300
+
+
+@pytest.fixture(scope="module", params=PLATFORMS)
+def probe(request):
+    """Measurements of the default head rendered under one platform (a process of its own)."""
+    proc = subprocess.run([sys.executable, "-m", "tests.render.probe", "--platform", request.param,
+                           "--frames", str(FRAMES)], capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["platform"] == request.param
+    return out
+
+
+@pytest.mark.parametrize("view", ["neutral", "jaw_open_turned"])
+def test_silhouette_matches_an_independent_rasterization(probe, view):
+    # GL's coverage (depth > 0) against OpenCV filling the same triangles projected by
+    # a numpy pinhole model: they differ only along the boundary (<3% of the area).
+    m = probe[view]
+    assert m["iou"] > 0.97
+    # The head is centred (the camera frames its bounding box) and fills a sensible part
+    # of the frame: 10-40% of 640x480.
+    assert abs(m["centre_offset"][0]) < 0.03 and abs(m["centre_offset"][1]) < 0.06
+    assert 0.10 < m["area_fraction"] < 0.40
+
+
+def test_deformed_vertices_reach_the_gpu(probe):
+    # Where jawOpen changed the silhouette, GL drew the deformed shape, not the first
+    # frame's (pyrender ignores positions assigned after its first upload).
+    m = probe["jaw_open_turned"]
+    assert m["changed_pixels"] > 100
+    assert m["agreement_where_changed"] > 0.75
+
+
+def test_eyes_are_darker_than_skin(probe):
+    m = probe["neutral"]
+    for eye in m["eye_luminance"]:
+        assert eye < 0.5 * m["skin_luminance"]
+
+
+@pytest.mark.slow
+def test_memory_stays_flat_over_300_frames(probe):
+    # Without a stable shader-cache key, OSMesa leaked ~3.4-15 MB a frame.
+    assert probe["rss_after_all_mb"] - probe["rss_after_20_mb"] < 50
+
+
+def test_antialiasing_is_a_choice(probe):
+    blended = probe["aa_blended"]
+    assert blended["0"] == 0  # samples=0: every pixel is covered or not
+    if probe["platform"] == "egl":
+        assert blended["4"] > 50  # 4x MSAA blends the silhouette's edge
+    else:
+        assert blended["4"] == 0  # OSMesa draws without framebuffers: no MSAA, as documented

@@ -1,0 +1,90 @@
+"""The default head rig built from MakeHuman's base mesh and the ARKit face units."""
+
+import numpy as np
+import pytest
+
+from rig import boundary_loops
+
+# Apple's ARFaceAnchor.BlendShapeLocation names (developer documentation), written out
+# here independently of the project's data file.
+ARKIT_52 = {
+    "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight",
+    "cheekPuff", "cheekSquintLeft", "cheekSquintRight",
+    "eyeBlinkLeft", "eyeBlinkRight", "eyeLookDownLeft", "eyeLookDownRight", "eyeLookInLeft", "eyeLookInRight",
+    "eyeLookOutLeft", "eyeLookOutRight", "eyeLookUpLeft", "eyeLookUpRight", "eyeSquintLeft", "eyeSquintRight",
+    "eyeWideLeft", "eyeWideRight",
+    "jawForward", "jawLeft", "jawOpen", "jawRight",
+    "mouthClose", "mouthDimpleLeft", "mouthDimpleRight", "mouthFrownLeft", "mouthFrownRight", "mouthFunnel",
+    "mouthLeft", "mouthLowerDownLeft", "mouthLowerDownRight", "mouthPressLeft", "mouthPressRight", "mouthPucker",
+    "mouthRight", "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthSmileLeft",
+    "mouthSmileRight", "mouthStretchLeft", "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
+    "noseSneerLeft", "noseSneerRight", "tongueOut",
+}
+
+
+def test_rig_has_the_52_arkit_names(default_rig):
+    assert len(default_rig.names) == 52
+    assert set(default_rig.names) == ARKIT_52
+
+
+def test_every_shape_moves_something(default_rig):
+    # No dead channel: each shape moves some vertex by at least 1 mm.
+    largest = np.linalg.norm(default_rig.deltas, axis=2).max(axis=1)
+    dead = [n for n, m in zip(default_rig.names, largest) if m < 1e-3]
+    assert not dead
+
+
+def test_head_is_in_metres_up_y_facing_z(default_rig):
+    skin = default_rig.neutral[default_rig.vertices_of_part("skin")]
+    extent = skin.max(axis=0) - skin.min(axis=0)
+    # An adult head with some neck: 15-20 cm wide, 20-35 cm tall, 18-25 cm deep.
+    assert 0.15 < extent[0] < 0.20 and 0.20 < extent[1] < 0.35 and 0.18 < extent[2] < 0.25
+    nose = skin[np.argmax(skin[:, 2])]
+    assert abs(nose[0]) < 2e-3  # the front-most point lies on the midline ...
+    eyes = default_rig.neutral[default_rig.vertices_of_part("eye_left")].mean(axis=0)
+    assert eyes[1] > nose[1]  # ... below the eyes: the face looks to +Z with +Y up
+    assert eyes[0] > 0  # the character's left is +X
+
+
+def test_head_cut_is_one_surface_with_one_hole(default_rig):
+    faces = default_rig.faces[default_rig.face_part == default_rig.part_names.index("skin")]
+    assert 4000 <= len(np.unique(faces)) <= 4600
+    loops = boundary_loops(faces)
+    assert len(loops) == 1  # the neck
+    neck = default_rig.neutral[loops[0]]
+    assert neck[:, 1].max() < default_rig.neutral[:, 1].min() + 0.05
+
+
+def test_jaw_open_moves_chin_3_to_5_cm_and_not_the_skull(default_rig):
+    skin = default_rig.vertices_of_part("skin")
+    V = default_rig.neutral
+    d = default_rig.deltas[default_rig.index("jawOpen")]
+    # The chin: the lowest midline skin vertex of the face's front (within 3 cm of the
+    # nose tip's depth, which leaves out the underside of the jaw and the neck).
+    front = skin[(np.abs(V[skin, 0]) < 0.003) & (V[skin, 2] > V[skin, 2].max() - 0.03)]
+    chin = front[np.argmin(V[front, 1])]
+    assert 0.03 <= np.linalg.norm(d[chin]) <= 0.05
+    assert d[chin, 1] < 0  # downwards
+    top = skin[V[skin, 1] > V[skin, 1].max() - 0.03]
+    assert np.abs(d[top]).max() < 1e-4
+
+
+def test_smile_left_lifts_the_left_mouth_corner(default_rig):
+    V = default_rig.neutral
+    d = default_rig.deltas[default_rig.index("mouthSmileLeft")]
+    moved = np.linalg.norm(d, axis=1)
+    corner = np.argmax(moved)
+    assert V[corner, 0] > 0.01 and d[corner, 1] > 0
+    assert moved[V[:, 0] < -0.01].max() < 0.25 * moved.max()
+
+
+@pytest.mark.parametrize("name, axis, sign", [("eyeLookUpLeft", 1, +1), ("eyeLookDownRight", 1, -1),
+                                             ("eyeLookInRight", 0, +1), ("eyeLookOutLeft", 0, +1)])
+def test_eye_look_turns_the_front_of_the_eyeball(default_rig, name, axis, sign):
+    # In looks toward the nose (+X for the right eye at -X); out away from it.
+    part = "eye_left" if name.endswith("Left") else "eye_right"
+    ids = default_rig.vertices_of_part(part)
+    P0 = default_rig.neutral[ids]
+    front = ids[np.argmax(P0[:, 2])]  # the pupil's centre
+    d = default_rig.deltas[default_rig.index(name)][front]
+    assert sign * d[axis] > 1e-3

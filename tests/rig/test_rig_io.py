@@ -1,0 +1,159 @@
+"""Rig files (npz), OBJ reading, GLB with morph targets, and mesh normals."""
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from physrig import InputNotFoundError, MeshFormatError, RigFormatError, UnknownExpressionError
+from rig import Rig, load_rig, parse_obj, read_glb, rig_to_gltf, save_rig, vertex_normals, write_glb
+
+
+def tetra_rig() -> Rig:
+    """A tetrahedron with two shapes, in two parts: a tiny rig whose every number is known."""
+    V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) * 0.1
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    D = np.zeros((2, 4, 3))
+    D[0, 3] = (0.0, 0.0, 0.01)
+    D[1, 1] = (0.003, -0.002, 0.001)
+    return Rig(V, D, ["up", "side"], F, np.array([0, 0, 1, 1]), ["skin", "eye_left"])
+
+
+def test_evaluate_is_linear_in_the_weights():
+    rig = tetra_rig()
+    np.testing.assert_allclose(rig.evaluate([0.0, 0.0]), rig.neutral)
+    np.testing.assert_allclose(rig.evaluate([0.5, 2.0]), rig.neutral + 0.5 * rig.deltas[0] + 2.0 * rig.deltas[1])
+    batch = rig.evaluate(np.array([[1.0, 0.0], [0.0, 1.0]]))
+    assert batch.shape == (2, 4, 3)
+    np.testing.assert_allclose(batch[1], rig.neutral + rig.deltas[1])
+
+
+def test_unknown_expression_is_named():
+    with pytest.raises(UnknownExpressionError, match="'smile'.*up, side"):
+        tetra_rig().index("smile")
+
+
+def test_npz_round_trip_is_exact(tmp_path):
+    rig = tetra_rig()
+    save_rig(tmp_path / "r.npz", rig)
+    back = load_rig(tmp_path / "r.npz")
+    np.testing.assert_array_equal(back.neutral, rig.neutral)
+    np.testing.assert_array_equal(back.deltas, rig.deltas)
+    np.testing.assert_array_equal(back.faces, rig.faces)
+    np.testing.assert_array_equal(back.face_part, rig.face_part)
+    assert back.names == rig.names and back.part_names == rig.part_names
+    assert list(tmp_path.iterdir()) == [tmp_path / "r.npz"]  # no temporary file left
+    with np.load(tmp_path / "r.npz", allow_pickle=False) as z:  # plain arrays only
+        assert set(z.files) >= {"neutral", "deltas", "names", "faces"}
+
+
+def test_missing_and_corrupt_rig_files(tmp_path):
+    with pytest.raises(InputNotFoundError, match="not found"):
+        load_rig(tmp_path / "nope.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"this is not a zip archive")
+    with pytest.raises(RigFormatError, match="cannot read rig file"):
+        load_rig(bad)
+    save_rig(tmp_path / "ok.npz", tetra_rig())
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes((tmp_path / "ok.npz").read_bytes()[:300])
+    with pytest.raises(RigFormatError):
+        load_rig(truncated)
+
+
+def test_rig_rejects_mismatched_arrays():
+    rig = tetra_rig()
+    with pytest.raises(RigFormatError, match="shape"):
+        Rig(rig.neutral, rig.deltas[:, :3], rig.names, rig.faces)
+    with pytest.raises(RigFormatError, match="names"):
+        Rig(rig.neutral, rig.deltas, ["up"], rig.faces)
+
+
+def test_obj_quads_are_triangulated_and_groups_kept():
+    obj = parse_obj("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\ng a\nf 1/1 2/2 3/3 4/4\ng b\nf -4 5 -3\n")
+    np.testing.assert_array_equal(obj.F, [[0, 1, 2], [0, 2, 3], [1, 4, 2]])
+    assert obj.groups == ["a", "b"]
+    np.testing.assert_array_equal(obj.face_group, [0, 0, 1])
+
+
+def test_obj_without_faces_is_an_error(tmp_path):
+    p = tmp_path / "cloud.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    with pytest.raises(MeshFormatError, match="no faces"):
+        load_rig(p)
+    with pytest.raises(MeshFormatError, match="line 2"):
+        parse_obj("v 0 0 0\nv 1 x 0\n")
+
+
+def test_vertex_normals_of_a_sphere_point_outward():
+    # An icosphere: every vertex normal points along its position (within 2.6°).
+    import trimesh  # a pyrender dependency
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    N, valid = vertex_normals(np.asarray(sphere.vertices), np.asarray(sphere.faces, dtype=np.int64))
+    assert valid.all()
+    cos = np.einsum("ij,ij->i", N, sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True))
+    assert cos.min() > 0.999
+
+
+def test_vertex_normals_report_isolated_vertices():
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5]])
+    N, valid = vertex_normals(V, np.array([[0, 1, 2]]))
+    np.testing.assert_array_equal(valid, [True, True, True, False])
+    np.testing.assert_allclose(N[:3], [[0, 0, 1]] * 3)
+    np.testing.assert_array_equal(N[3], 0.0)
+
+
+def test_glb_round_trip_of_the_default_rig(default_rig, tmp_path):
+    write_glb(tmp_path / "head.glb", default_rig)
+    back = read_glb(tmp_path / "head.glb")
+    assert back.names == default_rig.names
+    assert back.part_names == default_rig.part_names
+    np.testing.assert_allclose(back.neutral, default_rig.neutral, atol=1e-6)
+    np.testing.assert_allclose(back.deltas, default_rig.deltas, atol=1e-6)
+    np.testing.assert_array_equal(back.faces, default_rig.faces)
+
+
+def test_glb_follows_the_gltf_conventions(tmp_path):
+    gltf, binary = rig_to_gltf(tetra_rig())
+    mesh = gltf["meshes"][0]
+    assert mesh["extras"]["targetNames"] == ["up", "side"]  # what Blender and three.js read
+    assert gltf["asset"]["version"] == "2.0"
+    for prim in mesh["primitives"]:
+        assert len(prim["targets"]) == 2
+        pos = gltf["accessors"][prim["attributes"]["POSITION"]]
+        assert "min" in pos and "max" in pos  # required for POSITION (glTF 2.0 §5.1.1)
+    for view in gltf["bufferViews"]:
+        assert view["byteOffset"] % 4 == 0
+    assert len(binary) == gltf["buffers"][0]["byteLength"]
+
+
+def _rewrite_glb(src, dst, edit):
+    data = src.read_bytes()
+    (jlen,) = struct.unpack_from("<I", data, 12)
+    gltf = json.loads(data[20:20 + jlen])
+    edit(gltf)
+    js = json.dumps(gltf).encode()
+    js += b" " * ((-len(js)) % 4)
+    rest = data[20 + jlen:]
+    dst.write_bytes(struct.pack("<III", 0x46546C67, 2, 20 + len(js) + len(rest)) + struct.pack("<II", len(js), 0x4E4F534A) + js + rest)
+
+
+def test_glb_with_a_short_morph_target_is_an_error(tmp_path):
+    write_glb(tmp_path / "ok.glb", tetra_rig())
+
+    def shorten(gltf):
+        acc = gltf["meshes"][0]["primitives"][0]["targets"][1]["POSITION"]
+        gltf["accessors"][acc]["count"] -= 1
+
+    _rewrite_glb(tmp_path / "ok.glb", tmp_path / "bad.glb", shorten)
+    with pytest.raises(MeshFormatError, match="morph target 'side'.*positions"):
+        read_glb(tmp_path / "bad.glb")
+
+
+def test_not_a_glb_is_an_error(tmp_path):
+    p = tmp_path / "fake.glb"
+    p.write_bytes(b"GIF89a" + b"\0" * 40)
+    with pytest.raises(MeshFormatError, match="not a GLB"):
+        read_glb(p)

@@ -1,0 +1,1 @@
+"""Tracking: video decoding, face detection, landmark models on onnxruntime (issue 3)."""
