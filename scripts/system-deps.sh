@@ -6,7 +6,8 @@
 set -euo pipefail
 
 missing=()
-have_lib() { ldconfig -p 2>/dev/null | grep -q "$1"; }
+libs=$(ldconfig -p 2>/dev/null || true)   # read once: `ldconfig | grep -q` fails under pipefail
+have_lib() { grep -q "$1" <<<"$libs"; }
 have_lib 'libEGL\.so\.1'          || missing+=(libegl1)
 have_lib 'libEGL_mesa\.so\.0'     || missing+=(libegl-mesa0)
 have_lib 'libGL\.so\.1'           || missing+=(libgl1)
