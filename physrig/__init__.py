@@ -12,6 +12,8 @@ from physrig._errors import (
     OutputPathError,
     PhysrigError,
     RigFormatError,
+    SimulationError,
+    TetrahedralizationError,
     UnknownExpressionError,
     VideoWriteError,
 )
@@ -27,6 +29,8 @@ __all__ = [
     "MeshFormatError",
     "OutputPathError",
     "RigFormatError",
+    "SimulationError",
+    "TetrahedralizationError",
     "UnknownExpressionError",
     "VideoWriteError",
 ]

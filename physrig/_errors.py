@@ -43,3 +43,11 @@ class GLPlatformError(PhysrigError, RuntimeError):
 
 class InputNotFoundError(PhysrigError, FileNotFoundError):
     """An input file the user named does not exist."""
+
+
+class TetrahedralizationError(PhysrigError, ValueError):
+    """A surface cannot be made into a valid tetrahedral mesh (open where it must be closed, non-manifold, self-intersecting, ...)."""
+
+
+class SimulationError(PhysrigError, ArithmeticError):
+    """A simulation step produced non-finite positions or could not proceed."""

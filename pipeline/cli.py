@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
+import warnings
 from importlib import metadata
 from pathlib import Path
 
@@ -21,16 +22,24 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive(kind):
+def _number(kind, test, what):
     def parse(text: str):
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected a number, found {text!r}") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be positive, found {text!r}")
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"must be {what}, found {text!r}")
         return value
     return parse
+
+
+def _positive(kind):
+    return _number(kind, lambda v: v > 0, "positive")
+
+
+def _non_negative(kind):
+    return _number(kind, lambda v: v >= 0, "zero or positive")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -59,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
                                    "are already built and verify.")
     a.add_argument("--force", action="store_true", help="rebuild even if the cache verifies")
     a.add_argument("--wheels", type=Path, default=None, metavar="DIR",
-                   help="take the source wheels from DIR before trying the index")
+                   help="take the source wheels from DIR before trying the index%(default).0s")
 
     sub.add_parser("info", formatter_class=fmt, help="versions, OpenGL platform, cache directory and assets",
                    description="Print physrig's versions, the OpenGL platform in use, the cache directory and the assets found.")
@@ -68,7 +77,7 @@ def _parser() -> argparse.ArgumentParser:
                        description="Render a rig performing the named expressions (each eased in and out, with a "
                                    "slow head turn) to an H.264 MP4.")
     v.add_argument("-o", "--output", type=Path, default=Path("out/preview.mp4"), help="the MP4 to write")
-    v.add_argument("--rig", type=Path, default=None, help="rig file (.npz or .glb); default: the built-in head")
+    v.add_argument("--rig", type=Path, default=None, help="rig file (.npz or .glb) (default: the built-in head)%(default).0s")
     v.add_argument("--expressions", default=",".join(DEFAULT_EXPRESSIONS),
                    help="comma-separated steps; join names with + to play them together")
     v.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
@@ -77,7 +86,43 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--head-turn", type=float, default=10.0, help="head turn amplitude, degrees (0 for none)")
     v.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0,
                    help="MSAA samples under EGL (0 = no anti-aliasing, fastest)")
+    j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
+                       description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "
+                                   "filled with tetrahedra, every tetrahedron edge a spring; its boundary nodes are "
+                                   "shaken for the first half of the clip, then held, and the free nodes jiggle.")
+    j.add_argument("mesh", nargs="?", type=Path, default=None, help="closed mesh (.obj, .glb, rig) (default: a built-in belly)%(default).0s")
+    j.add_argument("-o", "--output", type=Path, default=Path("out/jiggle.mp4"), help="the MP4 to write")
+    j.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
+    j.add_argument("--stiffness", type=_positive(float), default=200.0, help="spring stiffness k, N/m")
+    j.add_argument("--damping", type=_non_negative(float), default=0.02, help="spring damping c, N·s/m")
+    j.add_argument("--layers", type=_positive(int), default=2, help="shell layers")
+    j.add_argument("--thickness", type=_positive(float), default=None,
+                   help="shell thickness, metres (default: a fifth of the centre's distance to the surface)%(default).0s")
+    j.add_argument("--boundary", type=Path, default=None, metavar="JSON",
+                   help='boundary nodes: {"vertices": [...]} or {"nodes": [...]} (default: the back of the body)%(default).0s')
+    j.add_argument("--seconds", type=_positive(float), default=4.0, help="clip length (shaken for the first half)")
+    j.add_argument("--fps", type=_positive(float), default=30.0, help="frames per second")
+    j.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
+    j.add_argument("--amplitude", type=_non_negative(float), default=0.03, help="shake amplitude, metres")
+    j.add_argument("--frequency", type=_positive(float), default=2.0, help="shake frequency, Hz")
+    j.add_argument("--substeps", type=_positive(int), default=2, help="integrator steps per frame")
+    j.add_argument("--iterations", type=_positive(int), default=8, help="local/global iterations per step")
+    j.add_argument("--show-nodes", action="store_true", help="draw boundary nodes red, free nodes blue")
     return p
+
+
+def _cmd_jiggle(args) -> int:
+    from pipeline._jiggle import JiggleConfig, run_jiggle
+
+    config = JiggleConfig(
+        output=args.output, mesh=args.mesh, density=args.density, stiffness=args.stiffness, damping=args.damping,
+        layers=args.layers, thickness=args.thickness, boundary=args.boundary, seconds=args.seconds, fps=args.fps,
+        width=args.size[0], height=args.size[1], amplitude=args.amplitude, frequency=args.frequency,
+        substeps=args.substeps, iterations=args.iterations, show_nodes=args.show_nodes,
+    )
+    frames = run_jiggle(config)
+    print(f"wrote {config.output} ({frames} frames, {frames / config.fps:.2f} s)")
+    return 0
 
 
 def _cmd_assets(args) -> int:
@@ -123,21 +168,23 @@ def _cmd_preview(args) -> int:
     return 0
 
 
-_COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview}
+_COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "jiggle": _cmd_jiggle}
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``physrig`` command; returns the exit status."""
     args = _parser().parse_args(argv)
-    try:
-        return _COMMANDS[args.command](args)
-    except PhysrigError as exc:
-        print(f"physrig {args.command}: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"physrig {args.command}: interrupted; no partial output was kept", file=sys.stderr)
-        return 130
-
+    with warnings.catch_warnings():  # library warnings (a body with no boundary, ...) as one line each
+        warnings.showwarning = lambda message, category, *rest: print(
+            f"physrig {args.command}: warning: {message}", file=sys.stderr)
+        try:
+            return _COMMANDS[args.command](args)
+        except PhysrigError as exc:
+            print(f"physrig {args.command}: error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print(f"physrig {args.command}: interrupted; no partial output was kept", file=sys.stderr)
+            return 130
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -4,9 +4,27 @@ from rig._gltf import read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
 from rig._mesh import Mesh, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
+from rig._secondary import SecondaryMotion, face_boundary
+from rig._spring import SpringIntegrator, SpringModel, SpringState, build_spring_model, node_masses
+from rig._tetra import TetMesh, boundary_faces, enclosed_volume, extrude_shell, fill_closed, is_closed, tet_edges, tet_volumes
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, load_rig, part_material, save_rig
 
 __all__ = [
+    "SecondaryMotion",
+    "SpringIntegrator",
+    "SpringModel",
+    "SpringState",
+    "TetMesh",
+    "boundary_faces",
+    "build_spring_model",
+    "enclosed_volume",
+    "extrude_shell",
+    "face_boundary",
+    "fill_closed",
+    "is_closed",
+    "node_masses",
+    "tet_edges",
+    "tet_volumes",
     "Mesh",
     "ObjData",
     "Rig",

@@ -1,0 +1,159 @@
+"""``physrig jiggle``: the seed's shaking belly — a filled body whose boundary is shaken."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from physrig import InputNotFoundError, RigFormatError
+from pipeline._progress import progress_bar
+
+
+@dataclass(frozen=True)
+class JiggleConfig:
+    """Options of ``physrig jiggle``.
+
+    Attributes
+    ----------
+    output : Path
+        The MP4 to write.
+    mesh : Path or None
+        A closed mesh (.obj, .glb or a rig) to fill; None for the built-in belly. An
+        open surface gets a shell instead.
+    density, stiffness, damping : float
+        ρ (kg/m³), k (N/m) and c (N·s/m) of the spring mesh.
+    layers : int
+        Shell layers (around the core of a closed body).
+    thickness : float or None
+        Shell thickness, metres; None for the default (closed: a fifth of the centre's
+        distance to the surface; open: 1 cm).
+    boundary : Path or None
+        JSON ``{"vertices": [...]}`` (surface vertex indices: each fixes its whole
+        column of nodes) or ``{"nodes": [...]}``; default: the back (the quarter of the
+        body's depth furthest from the camera) of a closed body, the inner layer of a shell.
+    seconds, fps : float
+        Clip length and frame rate; the shaking lasts the first half.
+    amplitude, frequency : float
+        The boundary's vertical shake, metres and Hz.
+    substeps, iterations : int
+        Integrator steps per frame and local/global iterations per step.
+    show_nodes : bool
+        Draw boundary nodes red and free nodes blue, as in the seed's figure.
+    """
+
+    output: Path
+    mesh: Path | None = None
+    density: float = 1050.0
+    stiffness: float = 200.0
+    damping: float = 0.02
+    layers: int = 2
+    thickness: float | None = None
+    boundary: Path | None = None
+    seconds: float = 4.0
+    fps: float = 30.0
+    width: int = 640
+    height: int = 480
+    amplitude: float = 0.03
+    frequency: float = 2.0
+    substeps: int = 2
+    iterations: int = 8
+    show_nodes: bool = False
+
+
+def load_surface(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) and triangles (m, 3) of a mesh file (OBJ, GLB or rig), unused vertices dropped."""
+    from rig import load_rig
+
+    rig = load_rig(path)
+    used = np.unique(rig.faces)
+    return rig.neutral[used], np.searchsorted(used, rig.faces)
+
+
+def read_boundary(path: Path, n_surface: int, n_nodes: int) -> np.ndarray:
+    """Boundary node mask from a JSON file (see :class:`JiggleConfig`)."""
+    if not path.is_file():
+        raise InputNotFoundError(f"boundary file not found: {path}")
+    try:
+        spec = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise RigFormatError(f"cannot read boundary file {path}: {exc}") from None
+    mask = np.zeros(n_nodes, dtype=bool)
+    if not isinstance(spec, dict) or not ({"vertices", "nodes"} & set(spec)):
+        raise RigFormatError(f"boundary file {path}: expected {{\"vertices\": [...]}} or {{\"nodes\": [...]}}")
+    for key, limit in (("vertices", n_surface), ("nodes", n_nodes)):
+        ids = np.asarray(spec.get(key, []), dtype=np.int64).ravel()
+        if len(ids) and (ids.min() < 0 or ids.max() >= limit):
+            raise RigFormatError(
+                f"boundary file {path}: {key} must lie in [0, {limit}), found [{ids.min()}, {ids.max()}]"
+            )
+        if key == "vertices":
+            ids = np.flatnonzero(np.isin(np.arange(n_nodes) % n_surface, ids))
+        mask[ids] = True
+    return mask
+
+
+def _view_pose(yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    """A rotation (4, 4) turning the body by ``yaw`` about +Y, then tilting it by ``pitch`` about +X."""
+    a, b = math.radians(yaw_deg), math.radians(pitch_deg)
+    Ry = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+    Rx = np.array([[1, 0, 0], [0, math.cos(b), -math.sin(b)], [0, math.sin(b), math.cos(b)]])
+    P = np.eye(4)
+    P[:3, :3] = Rx @ Ry
+    return P
+
+
+def run_jiggle(config: JiggleConfig) -> int:
+    """Simulate and render the shaking body; returns the number of frames written."""
+    from render import FaceRenderer, Mp4Writer, RenderOptions, draw_nodes
+    from rig import SpringIntegrator, SpringState, build_spring_model, extrude_shell, fill_closed, is_closed
+    from rig._shapes import belly
+
+    V, F = belly() if config.mesh is None else load_surface(config.mesh)
+    closed = is_closed(F)
+    if closed:
+        mesh = fill_closed(V, F, config.layers, config.thickness)
+    else:
+        mesh = extrude_shell(V, F, config.thickness or 0.01, config.layers)
+    if config.boundary is not None:
+        mask = read_boundary(config.boundary, mesh.n_surface, len(mesh.X))
+    elif closed:  # the back, where the belly rests on the body, and the core's hub
+        z = mesh.X[:, 2]
+        mask = (z < z.min() + 0.25 * (z.max() - z.min())) | (mesh.layer < 0)
+    else:
+        mask = None  # the shell's inner layer
+    model = build_spring_model(mesh, config.density, config.stiffness, config.damping, mask)
+    sim = SpringIntegrator(model, config.substeps, config.iterations)
+    state = SpringState.at_rest(model)
+    T = max(1, round(config.seconds * config.fps))
+    dt = 1.0 / config.fps
+    rest_boundary = model.X[model.boundary]
+
+    def shake(t: float) -> np.ndarray:
+        if t > 0.5 * config.seconds:
+            return np.zeros(3)
+        s = math.sin(2 * math.pi * config.frequency * t)
+        return np.array([0.25 * config.amplitude * s, config.amplitude * s, 0.0])
+
+    # Seen from the side and a little above, so the boundary (the back) shows as well.
+    view = _view_pose(yaw_deg=110.0, pitch_deg=20.0)
+    options = RenderOptions(width=config.width, height=config.height)
+    with Mp4Writer(config.output, config.fps, options.width, options.height) as writer, \
+            FaceRenderer(V @ view[:3, :3].T, F, np.zeros(len(F), dtype=np.int64), ["skin"], options) as renderer, \
+            progress_bar("jiggle", T) as advance:
+        for f in range(T):
+            if f:
+                sim.step(state, state, dt, targets=rest_boundary + shake(f * dt),
+                         targets_from=rest_boundary + shake((f - 1) * dt))
+            surface = state.x[: mesh.n_surface]
+            frame = renderer.render(surface, view)
+            color = frame.color
+            if config.show_nodes:
+                color = draw_nodes(color.copy(), frame.depth, renderer.camera, surface @ view[:3, :3].T,
+                                   model.boundary[: mesh.n_surface])
+            writer.write(color)
+            advance()
+    return T

@@ -1,0 +1,42 @@
+"""Compositing on rendered frames: simulation nodes drawn as dots, occluded ones hidden."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from render._renderer import Camera
+
+BOUNDARY_RGB = (220, 40, 40)
+FREE_RGB = (40, 90, 230)
+
+
+def draw_nodes(color: np.ndarray, depth: np.ndarray, camera: Camera, points: np.ndarray, boundary: np.ndarray,
+               radius: int = 2, tolerance: float = 0.004) -> np.ndarray:
+    """Dots for simulation nodes: boundary red, free blue (the seed's figure), in place.
+
+    Parameters
+    ----------
+    color : ndarray, uint8, (H, W, 3)
+        The rendered frame, modified and returned.
+    depth : ndarray, float32, (H, W)
+        Its depth buffer (metres along the camera axis, 0 = background).
+    camera : Camera
+        The camera it was rendered with.
+    points : ndarray, (n, 3)
+        Node positions, world space, metres.
+    boundary : ndarray, bool, (n,)
+    tolerance : float
+        How far behind the drawn surface (metres) a node still counts as visible.
+    """
+    uv, z = camera.project(points)
+    h, w = depth.shape
+    px = np.floor(uv).astype(np.int64)
+    inside = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+    idx = np.flatnonzero(inside)
+    surface = depth[px[idx, 1], px[idx, 0]]
+    visible = idx[(surface == 0) | (z[idx] <= surface + tolerance)]
+    for k in visible:
+        rgb = BOUNDARY_RGB if boundary[k] else FREE_RGB
+        cv2.circle(color, (int(px[k, 0]), int(px[k, 1])), radius, rgb, thickness=-1, lineType=cv2.LINE_AA)
+    return color
