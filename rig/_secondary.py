@@ -69,7 +69,7 @@ class SecondaryMotion:
     def _frame(self, surface: np.ndarray, pose: np.ndarray):
         rest = self.mesh.rest_positions(np.asarray(surface, dtype=np.float64))
         targets = _apply(pose, rest[self.model.boundary])
-        return rest, targets, self.model.spring_lengths(rest)
+        return rest, targets, self.integrator.rest_lengths(rest)
 
     def reset(self, surface: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:
         """Start at rest on ``surface`` (n, 3, rig space) under ``pose`` (4, 4); returns ``surface``."""

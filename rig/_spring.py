@@ -258,6 +258,7 @@ class SpringIntegrator:
         self._G = model.incidence[self._active]
         self._GT_free = self._G.T.tocsr()[self._free]
         self._L = (self._G.T @ self._G).tocsr()
+        self._L_free = self._L[self._free]
         self._factors: dict[float, tuple[_Factor, sp.csr_matrix]] = {}
 
     def _system(self, h: float) -> tuple[_Factor, sp.csr_matrix]:
@@ -269,19 +270,23 @@ class SpringIntegrator:
             self._factors[key] = (self.factorize(rows[:, self._free]), rows[:, self._bound].tocsr())
         return self._factors[key]
 
-    def _objective(self, x: np.ndarray, y: np.ndarray, kr: np.ndarray, he: float) -> float:
+    def _spring_vectors(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The active springs' vectors ``x_i - x_j`` (S', 3) and lengths (S',)."""
+        e = self._G @ x
+        return e, np.sqrt(np.einsum("ij,ij->i", e, e))
+
+    def _objective(self, x, springs, y, kr, he) -> float:
         """The implicit step's energy: inertia ``|x - y|²_M / 2h'²`` plus the springs'."""
         free = self._free
         d = x[free] - y[free]
-        e = self._G @ x
-        stretch = np.sqrt(np.einsum("ij,ij->i", e, e)) - kr / self.model.stiffness
+        stretch = springs[1] - kr / self.model.stiffness
         inertia = float(np.einsum("i,ij,ij->", self.model.mass[free], d, d)) / (2 * he ** 2)
         return inertia + 0.5 * self.model.stiffness * float(stretch @ stretch)
 
     def _initial_guess(self, x, y, b_from, b_to, kr, he):
-        """Where the local/global iterations start: the inertial prediction ``y``, or the
-        nodes carried rigidly with the boundary's motion over the step, whichever has the
-        lower step energy.
+        """Where the local/global iterations start, with its spring vectors: the inertial
+        prediction ``y``, or the nodes carried rigidly with the boundary's motion over the
+        step, whichever has the lower step energy.
 
         Local/global iterations turn a large rotation into the springs only slowly, so a
         few of them starting from ``y`` would leave stiff tissue lagging a turning head
@@ -290,14 +295,26 @@ class SpringIntegrator:
         """
         guess = y.copy()
         guess[self._bound] = b_to
+        springs = self._spring_vectors(guess)
         if len(self._bound) < 3 or np.abs(b_to - b_from).max() < 1e-12:
-            return guess
+            return guess, springs
         R, t = _rigid_fit(b_from, b_to)
         carried = x @ R.T + t
         carried[self._bound] = b_to
-        if self._objective(carried, y, kr, he) < self._objective(guess, y, kr, he):
-            return carried
-        return guess
+        carried_springs = self._spring_vectors(carried)
+        if self._objective(carried, carried_springs, y, kr, he) < self._objective(guess, springs, y, kr, he):
+            return carried, carried_springs
+        return guess, springs
+
+    def rest_lengths(self, x: np.ndarray) -> np.ndarray:
+        """Spring lengths (S,) of a rest shape ``x`` (N, 3), for :meth:`step`'s ``rest_length``.
+
+        Only the springs that act on free nodes are measured; the others keep the
+        model's rest length (they enter no equation).
+        """
+        r = self.model.rest_length.copy()
+        r[self._active] = self._spring_vectors(x)[1]
+        return r
 
     def step(self, state_in: SpringState, state_out: SpringState, dt: float,
              targets: np.ndarray | None = None, rest_length: np.ndarray | None = None,
@@ -356,12 +373,12 @@ class SpringIntegrator:
                 y = x + h * v + h ** 2 * accel
             factor, A_fb = self._system(he)
             ch = m.damping / he
-            fixed_rhs = (m.mass[free, None] / he ** 2) * y[free] + ch * (self._L @ base)[free] - A_fb @ xb
+            fixed_rhs = (m.mass[free, None] / he ** 2) * y[free] + ch * (self._L_free @ base) - A_fb @ xb
             e_n = G @ base
-            xk = self._initial_guess(x, y, x[bound], xb, kr, he)
-            for _ in range(self.iterations):
-                e = G @ xk  # local step: each spring projected onto its rest length
-                length = np.sqrt(np.einsum("ij,ij->i", e, e))
+            xk, (e, length) = self._initial_guess(x, y, x[bound], xb, kr, he)
+            for it in range(self.iterations):
+                if it:  # local step: each spring projected onto its rest length
+                    e, length = self._spring_vectors(xk)
                 collapsed = length <= 1e-12
                 if collapsed.any():  # a collapsed spring keeps its direction from the last step
                     e[collapsed] = e_n[collapsed]
