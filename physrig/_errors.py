@@ -51,3 +51,7 @@ class TetrahedralizationError(PhysrigError, ValueError):
 
 class SimulationError(PhysrigError, ArithmeticError):
     """A simulation step produced non-finite positions or could not proceed."""
+
+
+class ModelConversionError(PhysrigError, ValueError):
+    """A TFLite model holds something physrig's converter does not translate."""
