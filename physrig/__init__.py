@@ -10,12 +10,14 @@ from physrig._errors import (
     InputNotFoundError,
     MeshFormatError,
     ModelConversionError,
+    NoFaceError,
     OutputPathError,
     PhysrigError,
     RigFormatError,
     SimulationError,
     TetrahedralizationError,
     UnknownExpressionError,
+    VideoReadError,
     VideoWriteError,
 )
 
@@ -29,10 +31,12 @@ __all__ = [
     "InputNotFoundError",
     "MeshFormatError",
     "ModelConversionError",
+    "NoFaceError",
     "OutputPathError",
     "RigFormatError",
     "SimulationError",
     "TetrahedralizationError",
     "UnknownExpressionError",
+    "VideoReadError",
     "VideoWriteError",
 ]

@@ -55,3 +55,11 @@ class SimulationError(PhysrigError, ArithmeticError):
 
 class ModelConversionError(PhysrigError, ValueError):
     """A TFLite model holds something physrig's converter does not translate."""
+
+
+class VideoReadError(PhysrigError, OSError):
+    """A video (or image folder) cannot be opened or decoded."""
+
+
+class NoFaceError(PhysrigError, ValueError):
+    """No face was found where one was needed."""

@@ -25,18 +25,13 @@ from pathlib import Path
 from typing import Callable
 
 from physrig import AssetError
+from physrig._paths import cache_home
 
 MANIFEST = "manifest.json"
 #: Bumped when an asset's recipe changes, so caches built by an older physrig are rebuilt.
 RECIPES = {"rig": 1, "face_landmarker": 2}
 RIG_FILE = "head_rig.npz"
 RIG_GLB = "head_rig.glb"
-
-
-def cache_home() -> Path:
-    """The cache directory: ``$PHYSRIG_HOME``, default ``~/.cache/physrig``."""
-    env = os.environ.get("PHYSRIG_HOME")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "physrig"
 
 
 def sources() -> dict:

@@ -18,10 +18,12 @@ class _FpsColumn(ProgressColumn):
 
 
 @contextlib.contextmanager
-def progress_bar(label: str, total: int) -> Iterator[Callable[[], None]]:
-    """A progress bar on stderr; yields a function that advances it by one frame."""
+def progress_bar(label: str, total: int | None) -> Iterator[Callable[[], None]]:
+    """A progress bar on stderr; yields a function that advances it by one frame (``total`` None: unknown)."""
     console = Console(file=sys.stderr)
+    # Only on a terminal: in logs and pipes a progress bar is noise before the real message.
     with Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), _FpsColumn(),
-                  TimeRemainingColumn(), console=console, transient=False) as progress:
+                  TimeRemainingColumn(), console=console, transient=False,
+                  disable=not console.is_terminal) as progress:
         task = progress.add_task(label, total=total)
         yield lambda: progress.advance(task)

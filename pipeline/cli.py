@@ -86,6 +86,19 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--head-turn", type=float, default=10.0, help="head turn amplitude, degrees (0 for none)")
     v.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0,
                    help="MSAA samples under EGL (0 = no anti-aliasing, fastest)")
+    t = sub.add_parser("track", formatter_class=fmt, help="track face landmarks through a video",
+                       description="Track the 478 face landmarks (FaceMesh v2 with iris) through a video or a folder "
+                                   "of images, on onnxruntime, and write them to a track file (.npz).")
+    t.add_argument("video", type=Path, help="video file (any container FFmpeg reads) or folder of images")
+    t.add_argument("-o", "--output", type=Path, default=Path("out/track.npz"), help="the track file to write")
+    t.add_argument("--overlay", type=Path, default=None, metavar="MP4",
+                   help="also write the input with the landmarks drawn%(default).0s")
+    t.add_argument("--allow-empty", action="store_true", help="write a track even if no face is found")
+    t.add_argument("--face", type=int, default=0, help="which face to follow when several are seen: 0 the largest")
+    t.add_argument("--no-smoothing", action="store_true", help="raw landmarks, no One Euro filter")
+    t.add_argument("--min-cutoff", type=_positive(float), default=1.0, help="One Euro filter: cutoff at rest, Hz")
+    t.add_argument("--beta", type=_non_negative(float), default=10.0, help="One Euro filter: speed coefficient")
+
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "
                                    "filled with tetrahedra, every tetrahedron edge a spring; its boundary nodes are "
@@ -109,6 +122,18 @@ def _parser() -> argparse.ArgumentParser:
     j.add_argument("--iterations", type=_positive(int), default=8, help="local/global iterations per step")
     j.add_argument("--show-nodes", action="store_true", help="draw boundary nodes red, free nodes blue")
     return p
+
+
+def _cmd_track(args) -> int:
+    from pipeline._track import TrackConfig, run_track
+
+    config = TrackConfig(video=args.video, output=args.output, overlay=args.overlay, allow_empty=args.allow_empty,
+                         face_index=args.face, smoothing=not args.no_smoothing, min_cutoff=args.min_cutoff,
+                         beta=args.beta)
+    track = run_track(config)
+    present = int(track.present.sum())
+    print(f"wrote {config.output}: {len(track)} frames, face in {present} ({100 * present / max(len(track), 1):.1f}%)")
+    return 0
 
 
 def _cmd_jiggle(args) -> int:
@@ -168,7 +193,8 @@ def _cmd_preview(args) -> int:
     return 0
 
 
-_COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "jiggle": _cmd_jiggle}
+_COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track,
+             "jiggle": _cmd_jiggle}
 
 
 def main(argv: list[str] | None = None) -> int:

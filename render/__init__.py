@@ -1,6 +1,6 @@
 """Render: the offscreen face renderer (pyrender on EGL/OSMesa) and the MP4 writer."""
 
-from render._composite import draw_nodes
+from render._composite import draw_landmarks, draw_nodes
 from render._gl import choose_platform
 from render._renderer import Camera, FaceRenderer, RenderOptions, RenderResult, frame_camera, iris_texture
 from render._video import Mp4Writer, even_size
@@ -12,6 +12,7 @@ __all__ = [
     "RenderOptions",
     "RenderResult",
     "choose_platform",
+    "draw_landmarks",
     "draw_nodes",
     "even_size",
     "frame_camera",

@@ -40,3 +40,10 @@ def draw_nodes(color: np.ndarray, depth: np.ndarray, camera: Camera, points: np.
         rgb = BOUNDARY_RGB if boundary[k] else FREE_RGB
         cv2.circle(color, (int(px[k, 0]), int(px[k, 1])), radius, rgb, thickness=-1, lineType=cv2.LINE_AA)
     return color
+
+
+def draw_landmarks(color: np.ndarray, points: np.ndarray, rgb=(60, 230, 90), radius: int = 1) -> np.ndarray:
+    """Dots at ``points`` (n, 2) frame pixels on ``color`` (H, W, 3) uint8, in place; NaN points skipped."""
+    for x, y in points[np.isfinite(points).all(axis=1)]:
+        cv2.circle(color, (int(round(x)), int(round(y))), radius, rgb, thickness=-1, lineType=cv2.LINE_AA)
+    return color

@@ -82,6 +82,9 @@ class Mp4Writer:
         """Flush and close; rename to the final path if ``keep`` (else delete)."""
         if self._container is None:
             return
+        if keep and self.frames == 0:
+            self.close(keep=False)
+            raise VideoWriteError(f"no frames were written to {self.path}; nothing was kept")
         try:
             if keep:
                 for packet in self._stream.encode(None):

@@ -50,3 +50,11 @@ def assert_clean_failure(proc: subprocess.CompletedProcess, match: str) -> None:
 
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def astronaut():
+    """A real face photo shipped with scikit-image (512x512 RGB)."""
+    from skimage import data
+
+    return data.astronaut()

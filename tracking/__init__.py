@@ -1,6 +1,35 @@
 """Tracking: video decoding, face detection, landmark models (ONNX on onnxruntime), the tracking loop."""
 
+from tracking._detector import Detection, FaceDetector, ssd_anchors, weighted_nms
+from tracking._filter import OneEuroFilter, OneEuroParams
+from tracking._geometry import Roi
+from tracking._landmarks import LandmarkModel, LandmarkResult
 from tracking._tflite_onnx import SUPPORTED as SUPPORTED_TFLITE_OPS
 from tracking._tflite_onnx import convert_tflite, convert_tflite_file
+from tracking._track import Track, load_track, save_track, track_video
+from tracking._tracker import FaceTracker, FaceTrackerOptions, FaceTrackerResult
+from tracking._video import Frame, VideoSource
 
-__all__ = ["SUPPORTED_TFLITE_OPS", "convert_tflite", "convert_tflite_file"]
+__all__ = [
+    "Detection",
+    "FaceDetector",
+    "FaceTracker",
+    "FaceTrackerOptions",
+    "FaceTrackerResult",
+    "Frame",
+    "LandmarkModel",
+    "LandmarkResult",
+    "OneEuroFilter",
+    "OneEuroParams",
+    "Roi",
+    "SUPPORTED_TFLITE_OPS",
+    "Track",
+    "VideoSource",
+    "convert_tflite",
+    "convert_tflite_file",
+    "load_track",
+    "save_track",
+    "ssd_anchors",
+    "track_video",
+    "weighted_nms",
+]

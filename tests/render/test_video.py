@@ -94,3 +94,12 @@ def test_unwritable_path_fails_before_any_work(tmp_path):
     blocker.write_text("not a directory")
     with pytest.raises(OutputPathError, match="choose another path"):
         Mp4Writer(blocker / "out.mp4", 30, 320, 240)
+
+
+def test_zero_frames_keep_no_file(tmp_path):
+    from physrig import VideoWriteError
+
+    with pytest.raises(VideoWriteError, match="no frames were written"):
+        with Mp4Writer(tmp_path / "empty.mp4", 30, 64, 64):
+            pass
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,24 @@
+"""onnxruntime sessions, created once per model and reused."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import onnxruntime as ort
+
+from physrig import AssetError
+
+
+def session(path: Path, threads: int | None = None) -> ort.InferenceSession:
+    """An inference session for ``path``: all graph optimizations, sequential execution,
+    ``threads`` intra-op threads (default: the machine's cores, at most 4)."""
+    if not Path(path).is_file():
+        raise AssetError(f"model {path} is missing; run `physrig assets` to build it")
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.intra_op_num_threads = threads or min(4, os.cpu_count() or 1)
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
