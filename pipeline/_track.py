@@ -37,8 +37,8 @@ class TrackConfig:
     allow_empty: bool = False
     face_index: int = 0
     smoothing: bool = True
-    min_cutoff: float = 1.0
-    beta: float = 10.0
+    min_cutoff: float = 0.05
+    beta: float = 30.0
 
 
 def run_track(config: TrackConfig):

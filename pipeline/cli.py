@@ -96,8 +96,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--allow-empty", action="store_true", help="write a track even if no face is found")
     t.add_argument("--face", type=int, default=0, help="which face to follow when several are seen: 0 the largest")
     t.add_argument("--no-smoothing", action="store_true", help="raw landmarks, no One Euro filter")
-    t.add_argument("--min-cutoff", type=_positive(float), default=1.0, help="One Euro filter: cutoff at rest, Hz")
-    t.add_argument("--beta", type=_non_negative(float), default=10.0, help="One Euro filter: speed coefficient")
+    t.add_argument("--min-cutoff", type=_positive(float), default=0.05, help="One Euro filter: cutoff at rest, Hz")
+    t.add_argument("--beta", type=_non_negative(float), default=30.0, help="One Euro filter: speed coefficient (per face size per second)")
 
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "

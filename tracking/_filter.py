@@ -3,6 +3,8 @@
 A first-order low-pass whose cutoff rises with speed: ``f_c = f_min + β |ẋ|``, so a
 still face does not jitter and a fast one does not lag. Speeds are measured in face
 sizes per second (the tracked region's width), so one ``β`` suits near and far faces.
+The defaults were tuned on the astronaut photo played as video (still with sensor-like
+noise, and swaying at 1 Hz): jitter at MediaPipe's level, no measurable lag.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ class OneEuroParams:
         Hz: the cutoff of the speed estimate.
     """
 
-    min_cutoff: float = 1.0
-    beta: float = 10.0
+    min_cutoff: float = 0.05
+    beta: float = 30.0
     d_cutoff: float = 1.0
 
 
