@@ -57,7 +57,8 @@ class LandmarkModel:
     def run(self, frame: np.ndarray, roi: Roi) -> LandmarkResult:
         """Landmarks in ``roi`` of ``frame`` (H, W, 3) uint8 RGB."""
         tensor, M = crop(frame, roi, INPUT, INPUT)
-        x = (tensor.astype(np.float32) / 255.0)[None]
+        x = tensor.astype(np.float32)[None]
+        x *= 1.0 / 255.0
         landmarks, presence, _ = self._session.run(None, {self._input: x})
         pts = landmarks.reshape(N_LANDMARKS, 3).astype(np.float64)
         score = 1.0 / (1.0 + np.exp(-float(presence.ravel()[0])))

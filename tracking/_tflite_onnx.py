@@ -219,7 +219,9 @@ class _Converter:
         if x in self.nchw:
             a = self.as_nchw_const(a)
         relu = self.node("Relu", [self.name(x)])
-        neg = self.node("Min", [self.name(x), self.add_init(self.fresh("zero"), np.zeros((), np.float32))])
+        if "zero" not in self.inits:
+            self.add_init("zero", np.zeros((), np.float32))
+        neg = self.node("Min", [self.name(x), "zero"])
         scaled = self.node("Mul", [neg, self.add_init(self.fresh("alpha"), a.astype(np.float32))])
         self.names[out] = self.node("Add", [relu, scaled])
         if x in self.nchw:
