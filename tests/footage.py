@@ -28,3 +28,18 @@ def write_video(path, frames, fps=30.0):
         for f in frames:
             out.write(np.ascontiguousarray(f))
     return path
+
+
+def write_wav(path, seconds: float = 0.1, rate: int = 8000):
+    """A silent mono WAV: a file FFmpeg opens that has no video stream."""
+    import av
+
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("pcm_s16le", rate=rate)
+        frame = av.AudioFrame.from_ndarray(np.zeros((1, int(seconds * rate)), np.int16), format="s16", layout="mono")
+        frame.sample_rate = rate
+        for pkt in s.encode(frame):
+            c.mux(pkt)
+        for pkt in s.encode(None):
+            c.mux(pkt)
+    return path

@@ -4,12 +4,11 @@ import subprocess
 import sys
 
 import av
-import cv2
 import numpy as np
 import pytest
 
 from tests.conftest import REPO, assert_clean_failure
-from tests.footage import place, write_video
+from tests.footage import place, write_video, write_wav
 from tracking import load_track
 
 
@@ -47,13 +46,7 @@ def test_not_a_video_and_audio_only(physrig, tmp_path):
     junk = tmp_path / "junk.mov"
     junk.write_bytes(b"\x00\x01garbage" * 100)
     assert_clean_failure(physrig("track", junk, "-o", tmp_path / "t.npz"), r"cannot open .*junk\.mov as a video")
-    wav = tmp_path / "a.wav"
-    with av.open(str(wav), "w") as c:
-        s = c.add_stream("pcm_s16le", rate=8000)
-        fr = av.AudioFrame.from_ndarray(np.zeros((1, 800), np.int16), format="s16", layout="mono")
-        fr.sample_rate = 8000
-        for pkt in s.encode(fr):
-            c.mux(pkt)
+    wav = write_wav(tmp_path / "a.wav")
     assert_clean_failure(physrig("track", wav, "-o", tmp_path / "t.npz"), r"no video stream")
     assert_clean_failure(physrig("track", tmp_path / "nope.mp4", "-o", tmp_path / "t.npz"), r"video not found")
     assert not (tmp_path / "t.npz").exists()
@@ -74,7 +67,7 @@ def test_odd_frame_sizes(physrig, astronaut, tmp_path):
     with av.open(str(tmp_path / "odd.mkv"), "w") as c:  # FFV1 (lossless) allows odd sizes
         s = c.add_stream("ffv1", rate=30)
         s.width, s.height, s.pix_fmt = 641, 481, "yuv444p"
-        for i in range(3):
+        for _ in range(3):
             for pkt in s.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
                 c.mux(pkt)
         for pkt in s.encode(None):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tests.footage import FACE, place
-from tracking import Detection, FaceDetector, LandmarkModel, ssd_anchors, weighted_nms
+from tracking import FaceDetector, LandmarkModel, ssd_anchors, weighted_nms
 
 
 @pytest.fixture(scope="module")

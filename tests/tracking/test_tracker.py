@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tests.footage import place
-from tracking import FaceTracker, FaceTrackerOptions, OneEuroParams
+from tracking import FaceTracker, FaceTrackerOptions
 
 
 @pytest.fixture(scope="module")

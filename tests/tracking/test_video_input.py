@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from physrig import InputNotFoundError, VideoReadError
+from tests.footage import write_wav
 from tracking import VideoSource
 
 
@@ -80,15 +81,7 @@ def test_bad_files(tmp_path):
     junk.write_bytes(b"hello, I am not a video" * 10)
     with pytest.raises(VideoReadError, match="cannot open .* as a video"):
         VideoSource(junk)
-    wav = tmp_path / "sound.wav"
-    with av.open(str(wav), "w") as c:
-        s = c.add_stream("pcm_s16le", rate=8000)
-        fr = av.AudioFrame.from_ndarray(np.zeros((1, 800), np.int16), format="s16", layout="mono")
-        fr.sample_rate = 8000
-        for pkt in s.encode(fr):
-            c.mux(pkt)
-        for pkt in s.encode(None):
-            c.mux(pkt)
+    wav = write_wav(tmp_path / "sound.wav")
     with pytest.raises(VideoReadError, match="no video stream .*audio"):
         VideoSource(wav)
     (tmp_path / "empty").mkdir()
