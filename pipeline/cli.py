@@ -9,6 +9,8 @@ import warnings
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
+
 from physrig import PhysrigError, UnknownExpressionError, __version__
 
 
@@ -99,6 +101,15 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--min-cutoff", type=_positive(float), default=0.05, help="One Euro filter: cutoff at rest, Hz")
     t.add_argument("--beta", type=_non_negative(float), default=30.0, help="One Euro filter: speed coefficient (per face size per second)")
 
+    e = sub.add_parser("embed", formatter_class=fmt, help="find where the tracker's landmarks lie on a rig",
+                       description="Render the rig's neutral from several views, track the face in each render, "
+                                   "back-project the 478 landmarks onto the surface and combine the views: the "
+                                   "landmark embedding the fit needs. Written with the rig.")
+    e.add_argument("--rig", type=Path, default=None, help="rig file (.npz or .glb) (default: the built-in head)%(default).0s")
+    e.add_argument("-o", "--output", type=Path, default=Path("out/rig_embedded.npz"), help="the rig file to write")
+    e.add_argument("--override", type=Path, default=None, metavar="JSON",
+                   help='landmarks to set by hand: {"landmarks": {"1": {"vertex": 123}, ...}}%(default).0s')
+
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "
                                    "filled with tetrahedra, every tetrahedron edge a spring; its boundary nodes are "
@@ -133,6 +144,25 @@ def _cmd_track(args) -> int:
     track = run_track(config)
     present = int(track.present.sum())
     print(f"wrote {config.output}: {len(track)} frames, face in {present} ({100 * present / max(len(track), 1):.1f}%)")
+    return 0
+
+
+def _cmd_embed(args) -> int:
+    from dataclasses import replace
+
+    from pipeline._assets import default_rig_path
+    from pipeline._embed import apply_overrides, build_embedding
+    from physrig._io import check_writable
+    from rig import load_rig, save_rig
+
+    check_writable(args.output, "rig file")
+    rig = load_rig(args.rig if args.rig is not None else default_rig_path())
+    embedding, report = build_embedding(rig)
+    if args.override is not None:
+        embedding = apply_overrides(embedding, rig, args.override)
+    save_rig(args.output, replace(rig, embedding=embedding))
+    print(f"wrote {args.output}: {int(embedding.mask.sum())} of {len(embedding.mask)} landmarks embedded from "
+          f"{report.views} views (median spread between views {1000 * float(np.nanmedian(report.spread)):.2f} mm)")
     return 0
 
 
@@ -193,7 +223,7 @@ def _cmd_preview(args) -> int:
     return 0
 
 
-_COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track,
+_COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track, "embed": _cmd_embed,
              "jiggle": _cmd_jiggle}
 
 

@@ -1,5 +1,6 @@
 """Rig: meshes, blendshape rigs, their files (npz, OBJ, GLB), and the default head."""
 
+from rig._closest import closest_points
 from rig._gltf import read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
 from rig._mesh import Mesh, boundary_loops, face_normals, triangulate, vertex_normals
@@ -16,6 +17,7 @@ __all__ = [
     "SpringState",
     "TetMesh",
     "boundary_faces",
+    "closest_points",
     "build_spring_model",
     "enclosed_volume",
     "extrude_shell",

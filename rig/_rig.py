@@ -46,11 +46,18 @@ class LandmarkEmbedding:
         Barycentric coordinates in that triangle (rows sum to 1).
     mask : ndarray, bool, (L,)
         Landmarks the fit uses.
+    contour : ndarray, bool, (L,) or None
+        Landmarks that slide along the silhouette (the face oval): the fit down-weights them.
     """
 
     triangle: np.ndarray
     bary: np.ndarray
     mask: np.ndarray
+    contour: np.ndarray | None = None
+
+    def points(self, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """The landmarks' positions (L, 3) on the mesh ``V`` (n, 3) / ``F`` (m, 3)."""
+        return np.einsum("ij,ijk->ik", self.bary, V[F[self.triangle]])
 
 
 @dataclass(frozen=True)
@@ -159,6 +166,8 @@ def save_rig(path: str | Path, rig: Rig) -> None:
         arrays["landmark_triangle"] = rig.embedding.triangle
         arrays["landmark_bary"] = rig.embedding.bary
         arrays["landmark_mask"] = rig.embedding.mask
+        if rig.embedding.contour is not None:
+            arrays["landmark_contour"] = rig.embedding.contour
     with atomic_output(path, "rig file") as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, **arrays)
 
@@ -196,7 +205,8 @@ def load_rig(path: str | Path) -> Rig:
             embedding = None
             if "landmark_triangle" in z:
                 embedding = LandmarkEmbedding(
-                    z["landmark_triangle"], z["landmark_bary"], z["landmark_mask"]
+                    z["landmark_triangle"], z["landmark_bary"], z["landmark_mask"],
+                    z["landmark_contour"] if "landmark_contour" in z else None,
                 )
             return Rig(
                 neutral=z["neutral"],

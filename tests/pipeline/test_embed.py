@@ -1,0 +1,90 @@
+"""The automatic landmark embedding, checked on views it was not built from."""
+
+import json
+
+import numpy as np
+import pytest
+
+from physrig import NoFaceError, RigFormatError
+from pipeline._embed import apply_overrides, build_embedding, view_pose
+from rig import Rig, load_rig, save_rig
+
+
+@pytest.fixture(scope="module")
+def embedded(default_rig):
+    embedding, report = build_embedding(default_rig)
+    return embedding, report
+
+
+def track_render(rig, pose):
+    from physrig._paths import face_model_dir
+    from render import FaceRenderer, RenderOptions
+    from tracking import FaceDetector, LandmarkModel
+
+    d = FaceDetector(face_model_dir() / "face_detector.onnx")
+    lm = LandmarkModel(face_model_dir() / "face_landmarks_detector.onnx")
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions()) as r:
+        frame = r.render(rig.neutral, pose)
+        camera = r.camera
+    res = lm.run(frame.color, d.detect(frame.color)[0].roi())
+    for _ in range(2):
+        res = lm.run(frame.color, res.next_roi())
+    return res.points, camera
+
+
+@pytest.mark.parametrize("yaw, pitch", [(6.0, 3.0), (-16.0, -5.0)])
+def test_embedding_reprojects_onto_the_tracked_landmarks_of_a_new_view(default_rig, embedded, yaw, pitch):
+    embedding, _ = embedded
+    pose = view_pose(yaw, pitch)
+    tracked, camera = track_render(default_rig, pose)
+    pts = embedding.points(default_rig.neutral, default_rig.faces)
+    uv, _ = camera.project(pts @ pose[:3, :3].T + pose[:3, 3])
+    err = np.linalg.norm(uv - tracked, axis=1)
+    inner = ~embedding.contour
+    # The face is about 150 px wide here: 2.5 px is under 2% of it.
+    assert err[inner].mean() < 2.5 and np.percentile(err[inner], 95) < 5.0
+
+
+def test_embedding_puts_landmarks_where_they_belong(default_rig, embedded):
+    embedding, report = embedded
+    assert report.views >= 5 and embedding.mask.all()
+    pts = embedding.points(default_rig.neutral, default_rig.faces)
+    skin = default_rig.vertices_of_part("skin")
+    nose_tip = default_rig.neutral[skin][np.argmax(default_rig.neutral[skin, 2])]
+    assert np.linalg.norm(pts[1] - nose_tip) < 0.01  # landmark 1 is the nose tip
+    part = np.asarray(default_rig.part_names)[default_rig.face_part[embedding.triangle]]
+    assert part[468] == "eye_right" and part[473] == "eye_left"  # iris centres on the eyeballs
+    assert pts[152, 1] < pts[1, 1] - 0.05  # the chin below the nose
+    assert embedding.contour.sum() == 36 and embedding.contour[[10, 152, 234, 454]].all()
+
+
+def test_embedding_round_trips_with_the_rig(default_rig, embedded, tmp_path):
+    from dataclasses import replace
+
+    embedding, _ = embedded
+    save_rig(tmp_path / "r.npz", replace(default_rig, embedding=embedding))
+    back = load_rig(tmp_path / "r.npz").embedding
+    np.testing.assert_array_equal(back.triangle, embedding.triangle)
+    np.testing.assert_array_equal(back.bary, embedding.bary)
+    np.testing.assert_array_equal(back.contour, embedding.contour)
+
+
+def test_overrides_replace_entries(default_rig, embedded, tmp_path):
+    embedding, _ = embedded
+    v = int(default_rig.vertices_of_part("skin")[100])
+    (tmp_path / "o.json").write_text(json.dumps({"landmarks": {"1": {"vertex": v}}}))
+    out = apply_overrides(embedding, default_rig, tmp_path / "o.json")
+    np.testing.assert_allclose(out.points(default_rig.neutral, default_rig.faces)[1], default_rig.neutral[v])
+    np.testing.assert_array_equal(out.triangle[2:], embedding.triangle[2:])
+    (tmp_path / "bad.json").write_text(json.dumps({"landmarks": {"999": {"vertex": 0}}}))
+    with pytest.raises(RigFormatError, match="landmark 999 out of range"):
+        apply_overrides(embedding, default_rig, tmp_path / "bad.json")
+
+
+def test_a_rig_that_is_no_face_is_refused():
+    from rig._shapes import icosphere
+
+    V, F = icosphere(3)
+    blob = Rig(V * 0.1, np.zeros((0, len(V), 3)), [], F)
+    with pytest.raises(NoFaceError, match="found the rig's face in [01] of"):
+        build_embedding(blob)
