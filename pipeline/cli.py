@@ -24,6 +24,16 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _interval(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected START:END in seconds such as 0:1.5, found {text!r}") from None
+    if not 0 <= a < b:
+        raise argparse.ArgumentTypeError(f"expected 0 <= START < END, found {text!r}")
+    return a, b
+
+
 def _number(kind, test, what):
     def parse(text: str):
         try:
@@ -101,6 +111,35 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--min-cutoff", type=_positive(float), default=0.05, help="One Euro filter: cutoff at rest, Hz")
     t.add_argument("--beta", type=_non_negative(float), default=30.0, help="One Euro filter: speed coefficient (per face size per second)")
 
+    so = sub.add_parser("solve", formatter_class=fmt, help="fit a track to head pose and blendshape weights",
+                        description="Fit every frame of a track (physrig track) to a rig: head pose and the 52 "
+                                    "ARKit weights, with the focal length estimated from the data and the performer "
+                                    "calibrated on neutral frames.")
+    so.add_argument("track", type=Path, help="track file (.npz) from physrig track")
+    so.add_argument("-o", "--output", type=Path, default=Path("out/performance.npz"), help="the performance file to write")
+    so.add_argument("--rig", type=Path, default=None,
+                    help="rig with a landmark embedding (default: the built-in head, embedded on the fly)%(default).0s")
+    so.add_argument("--csv", type=Path, default=None, help="also write the weights as Live Link Face CSV%(default).0s")
+    so.add_argument("--focal", type=_positive(float), default=None,
+                    help="focal length in pixels (default: estimated from the data)%(default).0s")
+    so.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
+                    help="seconds of neutral face for the calibration (default: the least expressive second)%(default).0s")
+    so.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
+
+    sy = sub.add_parser("synth", formatter_class=fmt, help="render a synthetic performance with exact ground truth",
+                        description="A rig performs random expressions while the head turns and moves; writes "
+                                    "video.mp4 and truth.npz (weights, pose, camera, projected landmarks) to a folder.")
+    sy.add_argument("-o", "--output", type=Path, default=Path("out/synth"), help="folder to write")
+    sy.add_argument("--rig", type=Path, default=None, help="the performer (default: the built-in head)%(default).0s")
+    sy.add_argument("--seconds", type=_positive(float), default=3.0, help="length")
+    sy.add_argument("--fps", type=_positive(float), default=30.0, help="frames per second")
+    sy.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
+    sy.add_argument("--seed", type=int, default=0, help="random seed of the performance")
+    sy.add_argument("--yaw", type=_non_negative(float), default=30.0, help="head turn amplitude, degrees")
+    sy.add_argument("--pitch", type=_non_negative(float), default=20.0, help="head nod amplitude, degrees")
+    sy.add_argument("--noise", type=_non_negative(float), default=0.0, help="pixel noise (standard deviation, levels)")
+    sy.add_argument("--neutral-seconds", type=_non_negative(float), default=0.0, help="a still, neutral start")
+
     e = sub.add_parser("embed", formatter_class=fmt, help="find where the tracker's landmarks lie on a rig",
                        description="Render the rig's neutral from several views, track the face in each render, "
                                    "back-project the 478 landmarks onto the surface and combine the views: the "
@@ -144,6 +183,41 @@ def _cmd_track(args) -> int:
     track = run_track(config)
     present = int(track.present.sum())
     print(f"wrote {config.output}: {len(track)} frames, face in {present} ({100 * present / max(len(track), 1):.1f}%)")
+    return 0
+
+
+def _cmd_solve(args) -> int:
+    from pipeline._assets import default_rig_path
+    from pipeline._solve import save_performance, solve_track, write_live_link_csv
+    from pipeline._synth import ensure_embedding
+    from physrig._io import check_writable
+    from rig import load_rig
+    from tracking import load_track
+
+    check_writable(args.output, "performance file")
+    if args.csv is not None:
+        check_writable(args.csv, "CSV file")
+    track = load_track(args.track)
+    rig = load_rig(args.rig) if args.rig is not None else ensure_embedding(load_rig(default_rig_path()))
+    perf = solve_track(track, rig, focal=args.focal, neutral=args.neutral, calibrate_actor=not args.no_calibration)
+    save_performance(args.output, perf)
+    if args.csv is not None:
+        fps = (len(track) - 1) / max(float(track.timestamps[-1] - track.timestamps[0]), 1e-9) if len(track) > 1 else 30.0
+        write_live_link_csv(args.csv, perf, fps)
+    n = int(perf.present.sum())
+    print(f"wrote {args.output}: {n} of {len(perf.present)} frames fitted, focal {perf.K[0, 0]:.0f} px, "
+          f"median residual {float(np.nanmedian(perf.residual)):.2f} px")
+    return 0
+
+
+def _cmd_synth(args) -> int:
+    from pipeline._synth import SynthConfig, run_synth
+
+    config = SynthConfig(output=args.output, rig=args.rig, seconds=args.seconds, fps=args.fps, width=args.size[0],
+                         height=args.size[1], seed=args.seed, yaw_deg=args.yaw, pitch_deg=args.pitch,
+                         noise=args.noise, neutral_seconds=args.neutral_seconds)
+    out = run_synth(config)
+    print(f"wrote {out / 'video.mp4'} and {out / 'truth.npz'}")
     return 0
 
 
@@ -224,6 +298,7 @@ def _cmd_preview(args) -> int:
 
 
 _COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track, "embed": _cmd_embed,
+             "solve": _cmd_solve, "synth": _cmd_synth,
              "jiggle": _cmd_jiggle}
 
 

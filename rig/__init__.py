@@ -1,6 +1,7 @@
 """Rig: meshes, blendshape rigs, their files (npz, OBJ, GLB), and the default head."""
 
 from rig._closest import closest_points
+from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
 from rig._gltf import read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
 from rig._mesh import Mesh, boundary_loops, face_normals, triangulate, vertex_normals
@@ -11,6 +12,10 @@ from rig._tetra import TetMesh, boundary_faces, enclosed_volume, extrude_shell, 
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, load_rig, part_material, save_rig
 
 __all__ = [
+    "FitOptions",
+    "FrameFit",
+    "SubspaceFitter",
+    "bounded_qp",
     "SecondaryMotion",
     "SpringIntegrator",
     "SpringModel",

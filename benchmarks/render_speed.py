@@ -1,6 +1,9 @@
 """Render speed: ms per frame of the default head, physrig against stock pyrender.
 
-    .venv/bin/python benchmarks/render.py [--frames 60]
+    .venv/bin/python benchmarks/render_speed.py [--frames 60]
+
+(Not render.py: a script beside the others named like the `render` package would
+shadow it for every benchmark run as a script.)
 
 For each platform (EGL, OSMesa; each in a process of its own, since the platform is
 fixed per process) and size (640x480, 1280x720) it times, on the same deforming
@@ -23,7 +26,6 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 SIZES = [(640, 480), (1280, 720)]
 
@@ -88,10 +90,8 @@ def main() -> None:
         return
     print(f"render benchmark: default head ({args.frames} frames), {os.cpu_count()} cores, median ms/frame")
     for platform in ("egl", "osmesa"):
-        # As a module from the repository root: run as a script, this file would shadow the
-        # `render` package on sys.path.
-        proc = subprocess.run([sys.executable, "-m", "benchmarks.render", "--worker", platform, "--frames", str(args.frames)],
-                              capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
+        proc = subprocess.run([sys.executable, __file__, "--worker", platform, "--frames", str(args.frames)],
+                              capture_output=True, text=True)
         if proc.returncode != 0:
             print(f"{platform}: failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
             continue

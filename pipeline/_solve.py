@@ -1,0 +1,244 @@
+"""``physrig solve``: a track's landmarks to head pose and blendshape weights per frame.
+
+The camera's focal length is estimated once from the data (or given); the performer is
+calibrated against the rig on neutral frames (given, or the least expressive second);
+then every present frame is fitted (rig.SubspaceFitter), warm-started from the last.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from physrig import NoFaceError, RigFormatError
+from physrig._io import atomic_output
+
+
+@dataclass(frozen=True)
+class Performance:
+    """Weights and head pose through a video.
+
+    Attributes
+    ----------
+    weights : ndarray, float64, (T, K)
+        In [0, 1]; NaN where the frame has no face.
+    names : list of str
+    pose : ndarray, float64, (T, 4, 4)
+        Camera from rig (OpenCV axes: x right, y down, z forward), metres; NaN where absent.
+    K : ndarray, (3, 3)
+        Camera intrinsics, pixels.
+    residual : ndarray, (T,)
+        RMS reprojection error per frame, pixels (NaN where absent).
+    timestamps : ndarray, (T,)
+        Seconds.
+    offsets : ndarray, (L, 3)
+        The actor calibration (rig space, metres).
+    """
+
+    weights: np.ndarray
+    names: list[str]
+    pose: np.ndarray
+    K: np.ndarray
+    residual: np.ndarray
+    timestamps: np.ndarray
+    offsets: np.ndarray
+
+    @property
+    def present(self) -> np.ndarray:
+        return np.isfinite(self.residual)
+
+
+def observable_shapes(rig, threshold: float = 1e-3) -> np.ndarray:
+    """(K,) bool: shapes that move some landmark by ``threshold`` metres across the view
+    (x or y, frontal); the others (tongueOut, mostly-depth motions) cannot be seen in 2-D."""
+    emb = rig.embedding
+    tri = rig.faces[emb.triangle[emb.mask]]
+    motion = np.einsum("lj,kljd->kld", emb.bary[emb.mask], rig.deltas[:, tri])
+    return np.abs(motion[:, :, :2]).max(axis=(1, 2)) > threshold
+
+
+def intrinsics(focal: float, width: int, height: int) -> np.ndarray:
+    return np.array([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1.0]])
+
+
+def _fit_frames(rig, K, landmarks, frames, offsets=None, options=None):
+    from rig import FitOptions, SubspaceFitter
+
+    fitter = SubspaceFitter(rig, K, options or FitOptions(), offsets)
+    total = 0.0
+    for k in frames:
+        fitter.reset()
+        total += fitter.fit(landmarks[k]).residual ** 2
+    return total
+
+
+def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, height: int) -> float:
+    """The focal length (pixels) whose fits of ``frames`` leave the least reprojection error:
+    a scan over vertical fields of view of 15-90 degrees, then golden-section refinement."""
+    sample = frames[np.linspace(0, len(frames) - 1, min(10, len(frames))).astype(int)]
+
+    def cost(log_f):
+        return _fit_frames(rig, intrinsics(math.exp(log_f), width, height), landmarks, sample)
+
+    fovs = np.radians(np.linspace(15, 90, 16))
+    logs = np.log(0.5 * height / np.tan(fovs / 2))
+    costs = [cost(v) for v in logs]
+    i = int(np.argmin(costs))
+    a, b = logs[min(i + 1, len(logs) - 1)], logs[max(i - 1, 0)]  # log f falls as the fov grows
+    g = (math.sqrt(5) - 1) / 2
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = cost(c), cost(d)
+    for _ in range(10):
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = cost(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = cost(d)
+    return float(math.exp((a + b) / 2))
+
+
+def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, neighbours: int = 8) -> np.ndarray:
+    """Per-landmark offsets (L, 3), rig space, that make the rig's neutral match the
+    performer's on ``frames`` (which should be neutral).
+
+    For each frame the head pose is fitted on the neutral shape; each observed landmark
+    is lifted onto its camera ray at the model point's depth; the differences, brought
+    into rig space, are averaged over the frames and smoothed over the face (each
+    landmark takes the mean of its nearest ``neighbours``).
+    """
+    from scipy.spatial import cKDTree
+
+    from rig import SubspaceFitter
+
+    fitter = SubspaceFitter(rig, K)
+    Kinv = np.linalg.inv(K)
+    acc = np.zeros_like(fitter.base)
+    count = np.zeros(len(fitter.base))
+    for k in frames:
+        l = landmarks[k]
+        sel = fitter.mask & np.isfinite(l).all(axis=1)
+        R, t = fitter._initial_pose(l, sel)
+        X = fitter.base @ R.T + t
+        rays = np.c_[l, np.ones(len(l))] @ Kinv.T
+        lifted = rays * X[:, 2:3]
+        off = (lifted - X) @ R  # camera -> rig axes (R orthonormal: Rᵀ applied on the right)
+        acc[sel] += off[sel]
+        count[sel] += 1
+    offsets = np.where(count[:, None] > 0, acc / np.maximum(count, 1)[:, None], 0.0)
+    _, nn = cKDTree(fitter.base).query(fitter.base, k=neighbours)
+    return offsets[nn].mean(axis=1)
+
+
+def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0) -> np.ndarray:
+    """Frame indices of the ``seconds``-long window with the smallest mean total weight."""
+    total = np.where(np.isfinite(weights).all(axis=1), np.nansum(weights, axis=1), np.inf)
+    best, best_cost = None, np.inf
+    for i in range(len(total)):
+        window = np.flatnonzero((timestamps >= timestamps[i]) & (timestamps < timestamps[i] + seconds))
+        cost = total[window].mean()
+        if cost < best_cost:
+            best, best_cost = window, cost
+    return best
+
+
+def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, float] | None = None,
+                calibrate_actor: bool = True, options=None, on_frame=None) -> Performance:
+    """Fit every present frame of ``track`` to ``rig`` (see the module's notes)."""
+    from rig import FitOptions, SubspaceFitter
+
+    if rig.embedding is None:
+        raise RigFormatError("the rig has no landmark embedding; build one with `physrig embed --rig RIG -o RIG_EMBEDDED`")
+    L = len(rig.embedding.triangle)
+    if track.landmarks.shape[1] != L:
+        raise RigFormatError(f"the track has {track.landmarks.shape[1]} landmarks per frame, the rig's embedding {L}; "
+                             "track and rig do not match")
+    landmarks = track.landmarks.astype(np.float64)
+    present = np.flatnonzero(np.isfinite(landmarks).all(axis=2).sum(axis=1) >= 6)
+    if len(present) == 0:
+        raise NoFaceError(f"the track has no frame with a face ({len(track)} frames); nothing to solve")
+    width, height = track.frame_size
+    f = focal or estimate_focal(rig, landmarks, present, width, height)
+    K = intrinsics(f, width, height)
+    options = options or FitOptions()
+
+    def run(offsets):
+        fitter = SubspaceFitter(rig, K, options, offsets)
+        T = len(landmarks)
+        W = np.full((T, len(rig.names)), np.nan)
+        pose = np.full((T, 4, 4), np.nan)
+        res = np.full(T, np.nan)
+        for k in range(T):
+            if k not in present_set:
+                fitter.reset()  # an absent frame: the next present one starts cleanly
+            else:
+                r = fitter.fit(landmarks[k])
+                W[k], res[k] = r.weights, r.residual
+                pose[k] = np.eye(4)
+                pose[k, :3, :3], pose[k, :3, 3] = r.R, r.t
+            if on_frame is not None:
+                on_frame()
+        return W, pose, res
+
+    present_set = set(present.tolist())
+    offsets = np.zeros((L, 3))
+    if calibrate_actor:
+        if neutral is not None:
+            frames = np.flatnonzero((track.timestamps >= neutral[0]) & (track.timestamps <= neutral[1]))
+            frames = np.intersect1d(frames, present)
+            if len(frames) == 0:
+                raise NoFaceError(f"no frame with a face between {neutral[0]} s and {neutral[1]} s for calibration")
+        else:
+            W0, _, _ = run(None)
+            frames = np.intersect1d(least_expressive(W0, track.timestamps), present)
+        offsets = calibrate(rig, K, landmarks, frames)
+    W, pose, res = run(offsets)
+    return Performance(W, list(rig.names), pose, K, res, track.timestamps, offsets)
+
+
+def save_performance(path: Path, perf: Performance) -> None:
+    with atomic_output(path, "performance file") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, weights=perf.weights, names=np.asarray(perf.names), pose=perf.pose, K=perf.K,
+                            residual=perf.residual, timestamps=perf.timestamps, offsets=perf.offsets)
+
+
+def load_performance(path: Path) -> Performance:
+    with np.load(path, allow_pickle=False) as z:
+        return Performance(z["weights"], [str(n) for n in z["names"]], z["pose"], z["K"], z["residual"],
+                           z["timestamps"], z["offsets"])
+
+
+def head_angles(R: np.ndarray) -> tuple[float, float, float]:
+    """Yaw, pitch, roll (radians) of a camera-from-rig rotation, relative to facing the camera."""
+    # Facing the camera, the rig's +Z points to the camera's -z: undo that half-turn about x.
+    M = R @ np.diag([1.0, -1.0, -1.0])
+    yaw = math.atan2(M[0, 2], M[2, 2])
+    pitch = math.asin(max(-1.0, min(1.0, -M[1, 2])))
+    roll = math.atan2(M[1, 0], M[1, 1])
+    return yaw, pitch, roll
+
+
+def write_live_link_csv(path: Path, perf: Performance, fps: float) -> None:
+    """Live Link Face's CSV: Timecode, BlendShapeCount, the 52 shapes in PascalCase, head
+    yaw/pitch/roll (radians) and eye angles (0: not estimated); one row per present frame."""
+    columns = [n[0].upper() + n[1:] for n in perf.names]
+    extra = ["HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
+             "RightEyeYaw", "RightEyePitch", "RightEyeRoll"]
+    with atomic_output(path, "CSV file") as tmp, open(tmp, "w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(["Timecode", "BlendShapeCount", *columns, *extra])
+        for k in np.flatnonzero(perf.present):
+            t = float(perf.timestamps[k])
+            h, rem = divmod(t, 3600)
+            m, s = divmod(rem, 60)
+            frame = (s - int(s)) * fps
+            code = f"{int(h):02d}:{int(m):02d}:{int(s):02d}:{int(frame):02d}.{int(round((frame % 1) * 1000)) % 1000:03d}"
+            yaw, pitch, roll = head_angles(perf.pose[k, :3, :3])
+            out.writerow([code, len(columns), *(f"{w:.6f}" for w in perf.weights[k]),
+                          f"{yaw:.6f}", f"{pitch:.6f}", f"{roll:.6f}", *(["0.000000"] * 6)])

@@ -1,0 +1,120 @@
+"""``physrig synth`` -> ``physrig track`` -> ``physrig solve``: the real chain on synthetic video."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from physrig import NoFaceError, RigFormatError
+from pipeline._solve import load_performance, observable_shapes, solve_track
+from tests.conftest import assert_clean_failure
+from tracking import Track, load_track, save_track
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory):
+    """A 3-s performance with a neutral first second, rendered, then tracked by the CLI."""
+    from tests.conftest import run_physrig
+
+    d = tmp_path_factory.mktemp("chain")
+    proc = run_physrig("synth", "-o", d, "--seconds", "3", "--neutral-seconds", "1", "--seed", "3")
+    assert proc.returncode == 0, proc.stderr
+    proc = run_physrig("track", d / "video.mp4", "-o", d / "track.npz")
+    assert proc.returncode == 0, proc.stderr
+    return d, dict(np.load(d / "truth.npz"))
+
+
+@pytest.fixture(scope="module")
+def rig():
+    from pipeline import default_rig_path
+    from pipeline._synth import ensure_embedding
+    from rig import load_rig
+
+    return ensure_embedding(load_rig(default_rig_path()))
+
+
+def test_synthetic_truth_is_consistent(chain, rig):
+    d, truth = chain
+    T = len(truth["weights"])
+    assert T == 90 and truth["landmarks"].shape == (T, 478, 2)
+    assert np.abs(truth["weights"][:30]).max() == 0  # the neutral start
+    assert truth["weights"].max() > 0.5 and (truth["weights"] >= 0).all() and (truth["weights"] <= 1).all()
+    # The truth's landmarks are its embedding projected through its camera and pose.
+    from rig import LandmarkEmbedding
+
+    emb = LandmarkEmbedding(truth["landmark_triangle"], truth["landmark_bary"], np.ones(478, bool))
+    k = 50
+    P = emb.points(rig.evaluate(truth["weights"][k]), rig.faces)
+    X = P @ truth["pose_camera"][k][:3, :3].T + truth["pose_camera"][k][:3, 3]
+    uv = X[:, :2] / X[:, 2:] * truth["K"][0, 0] + truth["K"][:2, 2]
+    np.testing.assert_allclose(uv, truth["landmarks"][k], atol=1e-3)
+
+
+def test_video_to_weights_through_the_tracker(chain, rig):
+    d, truth = chain
+    track = load_track(d / "track.npz")
+    assert track.present.all()
+    perf = solve_track(track, rig, focal=float(truth["K"][0, 0]), neutral=(0.0, 0.9))
+    err = np.abs(perf.weights - truth["weights"])
+    obs = observable_shapes(rig)
+    assert [n for n, o in zip(rig.names, obs) if not o] == ["tongueOut"]
+    assert err[:, obs].mean() <= 0.05
+    rot = [np.degrees(np.arccos(np.clip((np.trace(perf.pose[k, :3, :3] @ truth["pose_camera"][k][:3, :3].T) - 1) / 2,
+                                        -1, 1))) for k in range(len(err))]
+    assert np.median(rot) <= 2.0
+    assert np.nanmedian(perf.residual) < 3.0
+
+
+def test_absent_and_nan_frames_are_marked_and_the_rest_fitted(chain, rig):
+    d, truth = chain
+    track = load_track(d / "track.npz")
+    pts = track.landmarks.copy()
+    pts[10] = np.nan
+    pts[11, :, 0] = np.nan
+    broken = Track(pts, pts, track.presence, track.timestamps, track.frame_size, track.source)
+    perf = solve_track(broken, rig, focal=float(truth["K"][0, 0]), calibrate_actor=False)
+    assert not perf.present[10] and not perf.present[11] and perf.present[12:].all() and perf.present[:10].all()
+    assert np.isnan(perf.weights[10]).all()
+
+
+def test_bad_tracks_and_rigs(chain, rig):
+    d, truth = chain
+    track = load_track(d / "track.npz")
+    empty = Track(np.full_like(track.landmarks, np.nan), track.raw_landmarks, track.presence, track.timestamps,
+                  track.frame_size, track.source)
+    with pytest.raises(NoFaceError, match="no frame with a face"):
+        solve_track(empty, rig)
+    short = Track(track.landmarks[:, :468], track.raw_landmarks[:, :468], track.presence, track.timestamps,
+                  track.frame_size, track.source)
+    with pytest.raises(RigFormatError, match="468 landmarks per frame, the rig's embedding 478"):
+        solve_track(short, rig)
+    from dataclasses import replace
+
+    with pytest.raises(RigFormatError, match="no landmark embedding; build one with `physrig embed"):
+        solve_track(track, replace(rig, embedding=None))
+
+
+def test_solve_cli_writes_performance_and_live_link_csv(chain, physrig, tmp_path):
+    d, truth = chain
+    proc = physrig("solve", d / "track.npz", "-o", tmp_path / "p.npz", "--csv", tmp_path / "w.csv",
+                   "--focal", str(float(truth["K"][0, 0])), "--neutral", "0:0.9")
+    assert proc.returncode == 0, proc.stderr
+    perf = load_performance(tmp_path / "p.npz")
+    assert perf.weights.shape == (90, 52) and perf.pose.shape == (90, 4, 4)
+    with open(tmp_path / "w.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:4] == ["Timecode", "BlendShapeCount", "EyeBlinkLeft", "EyeLookDownLeft"]
+    assert rows[0][-9:-6] == ["HeadYaw", "HeadPitch", "HeadRoll"] and len(rows[0]) == 63
+    assert len(rows) == 91 and rows[1][1] == "52" and rows[31][0] == "00:00:01:00.000"
+
+
+def test_solve_cli_bad_input(physrig, tmp_path, chain):
+    d, _ = chain
+    track = load_track(d / "track.npz")
+    save_track(tmp_path / "empty.npz", Track(np.full_like(track.landmarks, np.nan), track.raw_landmarks,
+                                             track.presence, track.timestamps, track.frame_size, track.source))
+    assert_clean_failure(physrig("solve", tmp_path / "empty.npz", "-o", tmp_path / "p.npz"), r"no frame with a face")
+    assert_clean_failure(physrig("solve", tmp_path / "nope.npz", "-o", tmp_path / "p.npz"), r"track file not found")
+    assert_clean_failure(physrig("solve", d / "track.npz", "--neutral", "5:1", "-o", tmp_path / "p.npz"),
+                         r"--neutral.*START < END")
+    assert not (tmp_path / "p.npz").exists()

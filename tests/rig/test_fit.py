@@ -1,0 +1,72 @@
+"""The subspace fit: its box-constrained solver, and weights and pose from exact landmarks."""
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from rig import FitOptions, Rig, SubspaceFitter, bounded_qp
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bounded_qp_matches_scipy(seed):
+    rng = np.random.default_rng(seed)
+    A, b = rng.normal(size=(120, 30)), rng.normal(size=120) * 3
+    x = bounded_qp(A.T @ A + 1e-3 * np.eye(30), A.T @ b, np.zeros(30))
+    ref = lsq_linear(np.vstack([A, np.sqrt(1e-3) * np.eye(30)]), np.r_[b, np.zeros(30)], bounds=(0, 1), tol=1e-12).x
+    np.testing.assert_allclose(x, ref, atol=1e-8)
+    assert ((x > 0) & (x < 1)).any() and ((x == 0) | (x == 1)).any()  # both free and bound variables
+
+
+def test_bounded_qp_leaves_unbounded_variables_free():
+    H = np.diag([1.0, 1.0])
+    x = bounded_qp(H, np.array([-5.0, 5.0]), np.zeros(2), lo=np.array([-np.inf, 0.0]), hi=np.array([np.inf, 1.0]))
+    np.testing.assert_allclose(x, [-5.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    from pipeline._synth import SynthConfig, ensure_embedding, run_synth
+    from pipeline import default_rig_path
+    from rig import load_rig
+
+    out = run_synth(SynthConfig(output=tmp_path_factory.mktemp("synth"), seconds=2.0, seed=1))
+    return ensure_embedding(load_rig(default_rig_path())), dict(np.load(out / "truth.npz"))
+
+
+def rotation_error_deg(R, R_true):
+    return float(np.degrees(np.arccos(np.clip((np.trace(R @ R_true.T) - 1) / 2, -1, 1))))
+
+
+def test_exact_landmarks_with_half_pixel_noise_give_weights_and_pose(synthetic):
+    from pipeline._solve import observable_shapes
+
+    rig, truth = synthetic
+    fitter = SubspaceFitter(rig, truth["K"])
+    rng = np.random.default_rng(0)
+    W, rot = [], []
+    for k, l in enumerate(truth["landmarks"]):
+        r = fitter.fit(l + rng.normal(0, 0.5, l.shape))
+        W.append(r.weights)
+        rot.append(rotation_error_deg(r.R, truth["pose_camera"][k][:3, :3]))
+    err = np.abs(np.array(W) - truth["weights"])
+    obs = observable_shapes(rig)
+    assert err[:, obs].mean() <= 0.02
+    assert max(rot) <= 0.5
+
+
+def test_fit_needs_an_embedding_and_enough_landmarks(synthetic):
+    rig, truth = synthetic
+    bare = Rig(rig.neutral, rig.deltas, rig.names, rig.faces, rig.face_part, rig.part_names)
+    with pytest.raises(ValueError, match="no landmark embedding.*physrig embed"):
+        SubspaceFitter(bare, truth["K"])
+    l = np.full((478, 2), np.nan)
+    l[:4] = 100.0
+    with pytest.raises(ValueError, match="only 4 usable landmarks"):
+        SubspaceFitter(rig, truth["K"]).fit(l)
+
+
+def test_options_are_honoured(synthetic):
+    rig, truth = synthetic
+    strong = SubspaceFitter(rig, truth["K"], FitOptions(l2=10.0)).fit(truth["landmarks"][20])
+    weak = SubspaceFitter(rig, truth["K"], FitOptions(l2=1e-4)).fit(truth["landmarks"][20])
+    assert strong.weights.sum() < 0.5 * weak.weights.sum()  # a strong prior holds the weights down
