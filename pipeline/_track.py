@@ -56,7 +56,7 @@ def run_track(config: TrackConfig):
         check_writable(config.overlay, "overlay video")
     with VideoSource(config.video) as probe:  # fails early on a file that is not a video
         fps = probe.fps
-        total = int(getattr(getattr(probe, "_stream", None), "frames", 0) or 0) or None
+        total = probe.frame_count_hint
     smoothing = OneEuroParams(min_cutoff=config.min_cutoff, beta=config.beta) if config.smoothing else None
     options = FaceTrackerOptions(face_index=config.face_index, smoothing=smoothing)
     with contextlib.ExitStack() as stack:

@@ -81,8 +81,7 @@ def load_track(path: str | Path) -> Track:
 
 
 def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptions(), allow_empty: bool = False,
-                on_frame: Callable[[int, "object", "object"], None] | None = None,
-                total_hint: Callable[[int], None] | None = None) -> Track:
+                on_frame: Callable[[int, "object", "object"], None] | None = None) -> Track:
     """Track the face through a video (or image folder), streaming its frames.
 
     Parameters
@@ -95,8 +94,6 @@ def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptio
     pts, raw, presence, times = [], [], [], []
     size = None
     with VideoSource(path) as video, FaceTracker(options) as tracker:
-        if total_hint is not None:
-            total_hint(int(getattr(getattr(video, "_stream", None), "frames", 0) or 0))
         last_ms = -np.inf
         for frame in video:
             ms = frame.time * 1000.0

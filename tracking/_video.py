@@ -78,6 +78,14 @@ class VideoSource:
         self.size = (w, h)  # before rotation; updated with the first frame
         self.rotation = 0
 
+    @property
+    def frame_count_hint(self) -> int | None:
+        """The container's frame count, for progress display only (headers have been seen
+        claiming 6,337 frames for 120: the track never relies on it)."""
+        if hasattr(self, "_images"):
+            return len(self._images)
+        return int(self._stream.frames) or None
+
     @staticmethod
     def _read_image(path: Path) -> np.ndarray:
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
