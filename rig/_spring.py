@@ -298,7 +298,8 @@ class SpringIntegrator:
         springs = self._spring_vectors(guess)
         if len(self._bound) < 3 or np.abs(b_to - b_from).max() < 1e-12:
             return guess, springs
-        R, t = _rigid_fit(b_from, b_to)
+        every = max(1, len(b_from) // 256)  # a rigid motion is fixed by a few hundred points
+        R, t = _rigid_fit(b_from[::every], b_to[::every])
         carried = x @ R.T + t
         carried[self._bound] = b_to
         carried_springs = self._spring_vectors(carried)
