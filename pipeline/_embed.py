@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import NoFaceError, RigFormatError
+from pipeline._poses import view_pose
 
 #: (yaw, pitch) of the views, degrees: near-frontal, where the landmark model is sharpest.
 VIEWS = ((0.0, 0.0), (12.0, 0.0), (-12.0, 0.0), (0.0, 8.0), (0.0, -8.0), (20.0, 0.0), (-20.0, 0.0))
@@ -25,16 +26,6 @@ def face_oval() -> np.ndarray:
     """Indices of the tracker's face-contour landmarks (they slide along the silhouette)."""
     text = resources.files("rig").joinpath("data/face_oval.json").read_text()
     return np.asarray(json.loads(text)["landmarks"], dtype=np.int64)
-
-
-def view_pose(yaw_deg: float, pitch_deg: float) -> np.ndarray:
-    """A head pose (4, 4): yaw about +Y, then pitch about +X, about the rig's origin."""
-    a, b = np.radians(yaw_deg), np.radians(pitch_deg)
-    Ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    Rx = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
-    P = np.eye(4)
-    P[:3, :3] = Rx @ Ry
-    return P
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import InputNotFoundError, RigFormatError
+from pipeline._poses import view_pose
 from pipeline._progress import progress_bar
 
 
@@ -96,16 +97,6 @@ def read_boundary(path: Path, n_surface: int, n_nodes: int) -> np.ndarray:
     return mask
 
 
-def _view_pose(yaw_deg: float, pitch_deg: float) -> np.ndarray:
-    """A rotation (4, 4) turning the body by ``yaw`` about +Y, then tilting it by ``pitch`` about +X."""
-    a, b = math.radians(yaw_deg), math.radians(pitch_deg)
-    Ry = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
-    Rx = np.array([[1, 0, 0], [0, math.cos(b), -math.sin(b)], [0, math.sin(b), math.cos(b)]])
-    P = np.eye(4)
-    P[:3, :3] = Rx @ Ry
-    return P
-
-
 def run_jiggle(config: JiggleConfig) -> int:
     """Simulate and render the shaking body; returns the number of frames written."""
     from render import FaceRenderer, Mp4Writer, RenderOptions, draw_nodes
@@ -139,7 +130,7 @@ def run_jiggle(config: JiggleConfig) -> int:
         return np.array([0.25 * config.amplitude * s, config.amplitude * s, 0.0])
 
     # Seen from the side and a little above, so the boundary (the back) shows as well.
-    view = _view_pose(yaw_deg=110.0, pitch_deg=20.0)
+    view = view_pose(yaw_deg=110.0, pitch_deg=20.0)
     options = RenderOptions(width=config.width, height=config.height)
     with Mp4Writer(config.output, config.fps, options.width, options.height) as writer, \
             FaceRenderer(V @ view[:3, :3].T, F, np.zeros(len(F), dtype=np.int64), ["skin"], options) as renderer, \
