@@ -67,7 +67,7 @@ def main() -> None:
     for k, l in enumerate(L[:n_base]):
         prev_a = None if x is None else x[6:].copy()
         if x is None:
-            R0, t0_ = fitter._initial_pose(l, sel)
+            R0, t0_ = fitter.initial_pose(l, sel)
             x = np.r_[cv2.Rodrigues(R0)[0].ravel(), t0_, np.zeros(B.shape[2])]
         scale = max(float(np.ptp(l[sel][:, 0])), 1.0)
 

@@ -36,15 +36,6 @@ class EmbeddingReport:
     spread: np.ndarray
 
 
-def unproject(uv: np.ndarray, depth: np.ndarray, camera) -> np.ndarray:
-    """World points (n, 3) of pixels ``uv`` (n, 2) at camera-axis depths ``depth`` (n,)."""
-    f = camera.focal_px
-    x = (uv[:, 0] - 0.5 * camera.width) / f * depth
-    y = -(uv[:, 1] - 0.5 * camera.height) / f * depth
-    Xc = np.stack([x, y, -depth], axis=1)
-    return Xc @ camera.pose[:3, :3].T + camera.pose[:3, 3]
-
-
 def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 480)):
     """The landmark embedding of ``rig`` (a :class:`rig.LandmarkEmbedding`) and a report.
 
@@ -78,7 +69,7 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
                 continue
             px = np.clip(np.round(result.points - 0.5).astype(int), 0, [size[0] - 1, size[1] - 1])
             d = frame.depth[px[:, 1], px[:, 0]].astype(np.float64)
-            world = unproject(result.points, np.where(d > 0, d, np.nan), renderer.camera)
+            world = renderer.camera.unproject(result.points, np.where(d > 0, d, np.nan))
             inv = np.linalg.inv(pose)
             estimates.append(world @ inv[:3, :3].T + inv[:3, 3])
     if len(estimates) < 2:

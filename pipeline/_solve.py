@@ -124,7 +124,7 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
     for k in frames:
         l = landmarks[k]
         sel = fitter.mask & np.isfinite(l).all(axis=1)
-        R, t = fitter._initial_pose(l, sel)
+        R, t = fitter.initial_pose(l, sel)
         X = fitter.base @ R.T + t
         rays = np.c_[l, np.ones(len(l))] @ Kinv.T
         lifted = rays * X[:, 2:3]

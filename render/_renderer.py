@@ -98,6 +98,14 @@ class Camera:
         uv = np.stack([0.5 * self.width + f * Xc[:, 0] / depth, 0.5 * self.height - f * Xc[:, 1] / depth], axis=1)
         return uv, depth
 
+    def unproject(self, uv: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """World points (n, 3) of pixels ``uv`` (n, 2) at distances ``depth`` (n,) along the
+        camera axis, metres: the inverse of :meth:`project`."""
+        f = self.focal_px
+        x = (uv[:, 0] - 0.5 * self.width) / f * depth
+        y = -(uv[:, 1] - 0.5 * self.height) / f * depth
+        return np.stack([x, y, -depth], axis=1) @ self.pose[:3, :3].T + self.pose[:3, 3]
+
 
 def frame_camera(V: np.ndarray, options: RenderOptions) -> Camera:
     """A camera on +Z looking at the centre of ``V``'s bounding box, fitting it with a margin."""

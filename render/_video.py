@@ -11,6 +11,7 @@ import av
 import numpy as np
 
 from physrig import OutputPathError, VideoWriteError
+from physrig._io import check_writable
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:
@@ -44,12 +45,7 @@ class Mp4Writer:
         self.path = Path(path)
         self.size = (int(width), int(height))
         self.frames = 0
-        if self.path.is_dir():
-            raise OutputPathError(f"video output {self.path} is a directory; give a file name")
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OutputPathError(f"cannot create the directory for {self.path}: {exc.strerror}; choose another path") from None
+        check_writable(self.path, "video output")
         self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
         try:
             self._container = av.open(str(self._tmp), mode="w", format="mp4", options={"movflags": "+faststart"})

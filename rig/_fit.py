@@ -175,6 +175,9 @@ class SubspaceFitter:
         self.point_weight = w
         self.K = np.asarray(self.K, dtype=np.float64)
         self._prev: FrameFit | None = None
+        k = self.basis.shape[2]
+        self._lo = np.r_[np.full(6, -np.inf), np.zeros(k)]  # pose unbounded, weights in [0, 1]
+        self._hi = np.r_[np.full(6, np.inf), np.ones(k)]
 
     @property
     def n_weights(self) -> int:
@@ -194,7 +197,9 @@ class SubspaceFitter:
         u = X[:, :2] / X[:, 2:] * (self.K[0, 0], self.K[1, 1]) + (self.K[0, 2], self.K[1, 2])
         return u, X
 
-    def _initial_pose(self, l: np.ndarray, sel: np.ndarray):
+    def initial_pose(self, l: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pose (R (3, 3), t (3,)) that best projects the neutral shape onto landmarks
+        ``l`` (L, 2) where ``sel`` (L,) holds: EPnP, refined by Levenberg-Marquardt."""
         P = self.base[sel]
         ok, rvec, tvec = cv2.solvePnP(P, l[sel], self.K, None, flags=cv2.SOLVEPNP_EPNP)
         if ok:
@@ -221,7 +226,7 @@ class SubspaceFitter:
         K_w = self.n_weights
         if prev is None:
             a = np.zeros(K_w)
-            R, t = self._initial_pose(l, sel)
+            R, t = self.initial_pose(l, sel)
             steps = opts.first_iterations
         else:
             a, R, t = prev.weights.copy(), prev.R, prev.t
@@ -240,8 +245,6 @@ class SubspaceFitter:
             target[6:] = opts.temporal * prev.weights
         diag = np.arange(6 + K_w)
         x0 = np.zeros(6 + K_w)
-        lo = np.r_[np.full(6, -np.inf), np.zeros(K_w)]
-        hi = np.r_[np.full(6, np.inf), np.ones(K_w)]
         scale = None
         for _ in range(steps):
             P = base + B @ a
@@ -275,7 +278,7 @@ class SubspaceFitter:
             H[diag, diag] += prior
             g = target - Jw.T @ c
             x0[6:] = a
-            x = bounded_qp(H, g, x0, lo, hi)
+            x = bounded_qp(H, g, x0, self._lo, self._hi)
             R = _rotation(x[:3]) @ R
             t = t + x[3:6]
             a = x[6:]

@@ -52,7 +52,7 @@ class _BinBuilder:
         acc = {
             "bufferView": len(self.views) - 1,
             "componentType": comp,
-            "count": int(len(data) if kind != "SCALAR" or data.ndim == 1 else data.shape[0]),
+            "count": len(data),
             "type": kind,
         }
         if minmax:

@@ -228,18 +228,16 @@ def _shell(V, F, thickness, layers, smooth, max_rounds=40):
     N = offset_directions(V, F, smooth)
     h = np.full(n, float(thickness))
     ids = np.arange(n * (layers + 1)).reshape(layers + 1, n)
+    # The connectivity does not change as the shell thins: build it once.
+    parts = [_prism_tets(F, ids[l], ids[l + 1]) for l in range(layers)]
+    T = np.concatenate([t for t, _ in parts])
+    expected = np.concatenate([e for _, e in parts])
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     for _ in range(max_rounds):
         X = np.concatenate([V - (l / layers) * h[:, None] * N for l in range(layers + 1)])
-        tets, expected = [], []
-        for l in range(layers):
-            t, e = _prism_tets(F, ids[l], ids[l + 1])
-            tets.append(t)
-            expected.append(e)
-        T, expected = np.concatenate(tets), np.concatenate(expected)
         vol = tet_volumes(X, T) * expected
         # Each of a prism's three tetrahedra holds about a third of area x thickness;
         # one with under 2% of that is a (nearly) inverted prism.
-        area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
         ref = np.tile(np.repeat(area * h[F].mean(axis=1) / (3 * layers), 3), layers)
         bad = vol <= 0.02 * ref
         if not bad.any():

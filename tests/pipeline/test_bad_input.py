@@ -1,26 +1,21 @@
 """Bad input through the command line: one line naming the problem, non-zero exit, no output."""
 
-import json
-import struct
 
 import numpy as np
 import pytest
 
 from rig import save_rig, write_glb
 from tests.conftest import assert_clean_failure
-from tests.rig.test_rig_io import tetra_rig
+from tests.rig.test_rig_io import _rewrite_glb, tetra_rig
 
 
 def _glb_with_short_target(path):
     write_glb(path, tetra_rig())
-    data = path.read_bytes()
-    (jlen,) = struct.unpack_from("<I", data, 12)
-    gltf = json.loads(data[20:20 + jlen])
-    gltf["accessors"][gltf["meshes"][0]["primitives"][0]["targets"][0]["POSITION"]]["count"] = 1
-    js = json.dumps(gltf).encode()
-    js += b" " * ((-len(js)) % 4)
-    rest = data[20 + jlen:]
-    path.write_bytes(struct.pack("<III", 0x46546C67, 2, 20 + len(js) + len(rest)) + struct.pack("<II", len(js), 0x4E4F534A) + js + rest)
+
+    def shorten(gltf):
+        gltf["accessors"][gltf["meshes"][0]["primitives"][0]["targets"][0]["POSITION"]]["count"] = 1
+
+    _rewrite_glb(path, path, shorten)
 
 
 def _make(kind, d):
