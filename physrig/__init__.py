@@ -6,6 +6,7 @@ this package; it imports none of them.
 
 from physrig._errors import (
     AssetError,
+    CorrespondenceError,
     GLPlatformError,
     InputNotFoundError,
     MeshFormatError,
@@ -27,6 +28,7 @@ __all__ = [
     "__version__",
     "PhysrigError",
     "AssetError",
+    "CorrespondenceError",
     "GLPlatformError",
     "InputNotFoundError",
     "MeshFormatError",

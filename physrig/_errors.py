@@ -63,3 +63,7 @@ class VideoReadError(PhysrigError, OSError):
 
 class NoFaceError(PhysrigError, ValueError):
     """No face was found where one was needed."""
+
+
+class CorrespondenceError(PhysrigError, ValueError):
+    """Point correspondences between two meshes cannot determine a warp."""

@@ -115,20 +115,31 @@ def head_turn(T: int, fps: float, amplitude_deg: float) -> np.ndarray:
     return poses
 
 
-def run_preview(config: PreviewConfig) -> int:
-    """Render the preview; returns the number of frames written."""
+def run_preview(config: PreviewConfig, rigs: list | None = None) -> int:
+    """Render the preview; returns the number of frames written.
+
+    ``rigs``: rigs to show side by side, each at the configured size, all performing the
+    same weights (they must share blendshape names); default the configured rig alone.
+    """
+    from contextlib import ExitStack
+
     from pipeline._assets import default_rig_path
     from render import FaceRenderer, Mp4Writer, RenderOptions
     from rig import load_rig
 
     options = RenderOptions(width=config.width, height=config.height, samples=config.samples)
-    rig = load_rig(config.rig if config.rig is not None else default_rig_path())
-    weights = expression_schedule(rig.names, config.expressions, config.fps, config.seconds_per_expression)
+    if rigs is None:
+        rigs = [load_rig(config.rig if config.rig is not None else default_rig_path())]
+    names = rigs[0].names
+    weights = expression_schedule(names, config.expressions, config.fps, config.seconds_per_expression)
     poses = head_turn(len(weights), config.fps, config.head_turn_deg)
-    with Mp4Writer(config.output, config.fps, options.width, options.height) as writer, \
-            FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, options) as renderer, \
-            progress_bar("preview", len(weights)) as advance:
+    with ExitStack() as stack:
+        writer = stack.enter_context(Mp4Writer(config.output, config.fps, options.width * len(rigs), options.height))
+        renderers = [stack.enter_context(FaceRenderer(r.neutral, r.faces, r.face_part, r.part_names, options))
+                     for r in rigs]
+        advance = stack.enter_context(progress_bar("preview", len(weights)))
         for w, pose in zip(weights, poses):
-            writer.write(renderer.render(rig.evaluate(w), pose).color)
+            frames = [renderer.render(r.evaluate(w), pose).color for r, renderer in zip(rigs, renderers)]
+            writer.write(np.hstack(frames) if len(frames) > 1 else frames[0])
             advance()
     return len(weights)

@@ -149,6 +149,35 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--override", type=Path, default=None, metavar="JSON",
                    help='landmarks to set by hand: {"landmarks": {"1": {"vertex": 123}, ...}}%(default).0s')
 
+    c = sub.add_parser("clone", formatter_class=fmt, help="give a character mesh the rig's 52 expressions",
+                       description="Expression cloning (Noh & Neumann 2001): warp the source rig onto the character "
+                                   "with an RBF fitted to point correspondences, locate every character vertex on the "
+                                   "warped source by cylindrical projection, and transfer each blendshape's motion "
+                                   "vectors with direction and magnitude adjustment. Correspondences come from a JSON "
+                                   "file or, by default, from the tracker run on renders of both faces. The result "
+                                   "carries the landmark embedding, so it can be driven from video at once.")
+    c.add_argument("--target", type=Path, required=True, help="the character: .obj, .glb or a rig .npz (metres, +Y up, facing +Z, or see --scale/--up/--forward)")
+    c.add_argument("-o", "--output", type=Path, default=Path("out/character_rig.glb"), help="the cloned rig to write (.glb or .npz)")
+    c.add_argument("--rig", type=Path, default=None, help="the source rig (default: the built-in head)%(default).0s")
+    c.add_argument("--correspondences", type=Path, default=None, metavar="JSON",
+                   help='point pairs {"pairs": [{"source": vertex|[x,y,z], "target": vertex|[x,y,z]}, ...]} '
+                        "(default: found by the tracker)%(default).0s")
+    c.add_argument("--preview", type=Path, default=None, metavar="MP4", help="also render source and clone side by side%(default).0s")
+    c.add_argument("--method", choices=("mvt", "dt"), default="mvt",
+                   help="mvt: motion-vector transfer (the seed's); dt: deformation transfer (Sumner & Popović 2004)")
+    c.add_argument("--frames", choices=("principal", "surface"), default="principal",
+                   help="local frames of the direction/magnitude adjustment: principal axes of the local warp "
+                        "(exact for affine warps) or the seed's normal + tangent with bounding-box ratios")
+    c.add_argument("--kernel", default="thin_plate_spline",
+                   choices=("thin_plate_spline", "cubic", "quintic", "linear"), help="RBF kernel of the warp")
+    c.add_argument("--scale", type=_positive(float), default=1.0, help="multiply the target's coordinates (0.01 for centimetres)")
+    c.add_argument("--up", choices=("+x", "-x", "+y", "-y", "+z", "-z"), default="+y",
+                   help="the target's up axis (write a negative one as --up=-z)")
+    c.add_argument("--forward", choices=("+x", "-x", "+y", "-y", "+z", "-z"), default="+z",
+                   help="the direction the target's face looks (a Z-up export: --forward=-y)")
+    c.add_argument("--max-distance", type=_positive(float), default=0.015,
+                   help="target vertices farther than this from the warped source (metres) get no motion")
+
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "
                                    "filled with tetrahedra, every tetrahedron edge a spring; its boundary nodes are "
@@ -240,6 +269,29 @@ def _cmd_embed(args) -> int:
     return 0
 
 
+def _cmd_clone(args) -> int:
+    from pipeline._clone import CloneConfig, run_clone
+
+    config = CloneConfig(
+        target=args.target, output=args.output, rig=args.rig, correspondences=args.correspondences,
+        preview=args.preview, method=args.method, frames=args.frames, kernel=args.kernel, scale=args.scale,
+        up=args.up, forward=args.forward, max_distance=args.max_distance,
+    )
+    result, pairs = run_clone(config)
+    rig, uncovered = result.rig, result.uncovered
+    steps = ", ".join(f"{k} {v:.2f}" for k, v in result.seconds.items())
+    print(f"wrote {config.output}: {len(rig.names)} shapes on {rig.n_vertices} vertices by {config.method} from "
+          f"{pairs} correspondences; landmarks {1000 * result.warp_residual:.1f} mm from the surface (RMS); "
+          f"seconds: {steps}")
+    if len(uncovered):
+        shown = ", ".join(map(str, uncovered[:12])) + (" ..." if len(uncovered) > 12 else "")
+        print(f"physrig clone: warning: {len(uncovered)} target vertices are farther than {config.max_distance} m from "
+              f"the source and got no motion: {shown}", file=sys.stderr)
+    if config.preview is not None:
+        print(f"wrote {config.preview}")
+    return 0
+
+
 def _cmd_jiggle(args) -> int:
     from pipeline._jiggle import JiggleConfig, run_jiggle
 
@@ -299,7 +351,7 @@ def _cmd_preview(args) -> int:
 
 _COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track, "embed": _cmd_embed,
              "solve": _cmd_solve, "synth": _cmd_synth,
-             "jiggle": _cmd_jiggle}
+             "clone": _cmd_clone, "jiggle": _cmd_jiggle}
 
 
 def main(argv: list[str] | None = None) -> int:

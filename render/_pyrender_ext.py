@@ -17,6 +17,8 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 import pyrender
 from OpenGL import GL
@@ -77,9 +79,39 @@ class OffscreenRenderer(pyrender.OffscreenRenderer):
     def _create(self):
         super()._create()
         self._renderer = _Renderer(self.viewport_width, self.viewport_height, samples=self._samples)
+        if hasattr(self._platform, "_egl_display"):
+            _share_egl_display(self._platform)
 
     def make_current(self):
         self._platform.make_current()
+
+
+_egl_users: dict[int, int] = {}
+
+
+def _share_egl_display(platform) -> None:
+    """Let several renderers live at once under EGL: pyrender's ``delete_context`` calls
+    ``eglTerminate`` on the display, which every context of the process shares, so closing
+    one renderer would break the others (EGL_BAD_DISPLAY). Count the display's users and
+    terminate it with the last."""
+    from OpenGL.EGL import eglDestroyContext, eglTerminate
+
+    key = int(ctypes.cast(platform._egl_display, ctypes.c_void_p).value or 0)
+    _egl_users[key] = _egl_users.get(key, 0) + 1
+
+    def delete_context():
+        if platform._egl_display is None:
+            return
+        if platform._egl_context is not None:
+            eglDestroyContext(platform._egl_display, platform._egl_context)
+            platform._egl_context = None
+        _egl_users[key] -= 1
+        if _egl_users[key] == 0:
+            del _egl_users[key]
+            eglTerminate(platform._egl_display)
+        platform._egl_display = None
+
+    platform.delete_context = delete_context
 
 
 def vertex_layout(primitive: "pyrender.Primitive") -> list[tuple[str, int]]:

@@ -1,6 +1,7 @@
 """Rig: meshes, blendshape rigs, their files (npz, OBJ, GLB), and the default head."""
 
 from rig._closest import closest_points
+from rig._cloning import CloneOptions, CloneResult, SurfaceMap, clone_rig
 from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
 from rig._gltf import read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
@@ -12,6 +13,10 @@ from rig._tetra import TetMesh, boundary_faces, enclosed_volume, extrude_shell, 
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, load_rig, part_material, save_rig
 
 __all__ = [
+    "CloneOptions",
+    "CloneResult",
+    "SurfaceMap",
+    "clone_rig",
     "FitOptions",
     "FrameFit",
     "SubspaceFitter",

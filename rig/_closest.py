@@ -46,24 +46,100 @@ def closest_point_on_triangles(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: n
     return bary, np.einsum("ij,ij->i", P - Q, P - Q)
 
 
-def closest_points(V: np.ndarray, F: np.ndarray, P: np.ndarray, candidates: int = 24) -> tuple[np.ndarray, np.ndarray]:
-    """The closest surface point to each of ``P`` (n, 3).
+class SurfaceIndex:
+    """Exact closest-point queries on a triangle mesh, any mesh (non-uniform, non-manifold).
 
-    Candidate triangles are the ``candidates`` nearest by centroid (exact when the mesh
-    is reasonably uniform, as a rig's face is).
+    The surface is sampled: every corner, and a barycentric grid on each triangle as fine
+    as the median edge (a triangle's grid points are within ``h`` = its grid step/√3 of any
+    of its points, since every point of a triangle is within (longest edge)/√3 of a
+    corner). Samples at the same place (a corner shared by triangles) are one sample that
+    lists all its triangles. A query takes the triangles of its ``k`` nearest samples,
+    giving a distance ``d``; any triangle that could be closer has a sample within
+    ``d + h``, so where the ``k`` samples did not reach that far, every triangle with a
+    sample within it is tested too.
+
+    Parameters
+    ----------
+    V : ndarray, float64, (n, 3)
+    F : ndarray, int64, (m, 3)
+    """
+
+    def __init__(self, V: np.ndarray, F: np.ndarray) -> None:
+        self.V = np.asarray(V, dtype=np.float64)
+        self.F = np.asarray(F, dtype=np.int64)
+        corners = self.V[self.F]
+        edge = np.linalg.norm(corners - corners[:, [1, 2, 0]], axis=2).max(axis=1)
+        spacing = max(float(np.median(edge)), 1e-12) if len(edge) else 1.0
+        steps = np.clip(np.ceil(edge / spacing), 1, 64).astype(np.int64)
+        points, owner = [], []
+        for m in np.unique(steps):
+            tris = np.flatnonzero(steps == m)
+            i, j = np.meshgrid(np.arange(m + 1), np.arange(m + 1), indexing="ij")
+            keep = i + j <= m
+            b = np.stack([m - i[keep] - j[keep], i[keep], j[keep]], axis=1) / m
+            points.append(np.einsum("sc,tcd->tsd", b, corners[tris]).reshape(-1, 3))
+            owner.append(np.repeat(tris, len(b)))
+        points, owner = np.concatenate(points), np.concatenate(owner)
+        scale = max(float(np.abs(points).max()), 1e-12)
+        _, first, inverse = np.unique(np.round(points / (scale * 1e-12)), axis=0, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        order = np.argsort(inverse, kind="stable")
+        self._owners = owner[order]
+        self._start = np.searchsorted(inverse[order], np.arange(len(first) + 1))
+        self._tree = cKDTree(points[first])
+        self.h = float((edge / steps).max()) / np.sqrt(3.0) if len(edge) else 0.0
+
+    def _triangles_of(self, point: np.ndarray, sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unique (query, triangle) pairs of the samples ``sample`` found for queries ``point``."""
+        count = self._start[sample + 1] - self._start[sample]
+        rows = np.repeat(point, count)
+        at = np.repeat(self._start[sample], count) + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        pair = np.sort(rows * len(self.F) + self._owners[at])
+        pair = pair[np.r_[True, pair[1:] != pair[:-1]]]  # unique (sorting beats hashing here)
+        return pair // len(self.F), pair % len(self.F)
+
+    def _best(self, P: np.ndarray, rows: np.ndarray, tris: np.ndarray, n: int):
+        t = self.F[tris]
+        bary, d2 = closest_point_on_triangles(P[rows], self.V[t[:, 0]], self.V[t[:, 1]], self.V[t[:, 2]])
+        order = np.lexsort((d2, rows))
+        first = order[np.searchsorted(rows[order], np.arange(n))]
+        return tris[first], bary[first], d2[first]
+
+    def closest(self, P: np.ndarray, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
+        """The closest surface point to each of ``P`` (n, 3).
+
+        Returns
+        -------
+        triangle : ndarray, int64, (n,)
+        bary : ndarray, float64, (n, 3)
+        """
+        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+        n = len(P)
+        k = min(k, self._tree.n)
+        dist, idx = self._tree.query(P, k=k)
+        dist, idx = dist.reshape(n, k), idx.reshape(n, k)
+        rows, tris = self._triangles_of(np.repeat(np.arange(n), k), idx.reshape(-1))
+        tri, bary, d2 = self._best(P, rows, tris, n)
+        if k < self._tree.n:
+            doubt = np.flatnonzero(dist[:, -1] <= np.sqrt(d2) + self.h)
+            if len(doubt):
+                balls = self._tree.query_ball_point(P[doubt], np.sqrt(d2[doubt]) + self.h * (1 + 1e-9) + 1e-15)
+                counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(doubt))
+                found = np.concatenate([np.asarray(b, dtype=np.int64) for b in balls])
+                rows, tris = self._triangles_of(np.repeat(np.arange(len(doubt)), counts), found)
+                t2, b2, e2 = self._best(P[doubt], rows, tris, len(doubt))
+                better = e2 < d2[doubt]
+                tri[doubt[better]], bary[doubt[better]] = t2[better], b2[better]
+        return tri.astype(np.int64), bary
+
+
+def closest_points(V: np.ndarray, F: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The closest surface point to each of ``P`` (n, 3), exactly (see :class:`SurfaceIndex`).
 
     Returns
     -------
     triangle : ndarray, int64, (n,)
+        Index into ``F``.
     bary : ndarray, float64, (n, 3)
     """
-    P = np.asarray(P, dtype=np.float64)
-    centroids = V[F].mean(axis=1)
-    k = min(candidates, len(F))
-    _, idx = cKDTree(centroids).query(P, k=k)
-    idx = idx.reshape(len(P), k)
-    tri = F[idx.ravel()]
-    bary, d2 = closest_point_on_triangles(np.repeat(P, k, axis=0), V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
-    best = np.argmin(d2.reshape(len(P), k), axis=1)
-    rows = np.arange(len(P)) * k + best
-    return idx[np.arange(len(P)), best].astype(np.int64), bary[rows]
+    return SurfaceIndex(V, F).closest(P)

@@ -4,7 +4,8 @@ Morph target names go in ``mesh.extras.targetNames``, the convention Blender's i
 and three.js follow. Each rig part (skin, eyes, teeth, ...) is a primitive of its own
 with a material named after it; an application-specific attribute ``_PHYSRIG_VERTEX``
 (glTF 2.0 §3.7.2.1: names starting with an underscore) records each vertex's index in
-the rig, so a round trip restores the rig's vertex order exactly.
+the rig, so a round trip restores the rig's vertex order exactly. The landmark
+embedding, when the rig has one, rides in ``mesh.extras.physrigLandmarks``.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from physrig import InputNotFoundError, MeshFormatError
 from physrig._io import atomic_output
 from rig._mesh import vertex_normals
-from rig._rig import Rig, part_material
+from rig._rig import LandmarkEmbedding, Rig, part_material
 
 _GLB_MAGIC = 0x46546C67
 _CHUNK_JSON = 0x4E4F534A
@@ -28,6 +29,7 @@ _FLOAT, _UNSIGNED_INT = 5126, 5125
 _COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _DTYPES = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _VERTEX_ID = "_PHYSRIG_VERTEX"
+_LANDMARKS = "physrigLandmarks"
 
 class _BinBuilder:
     """Accumulates accessors and buffer views into one binary buffer."""
@@ -122,6 +124,8 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head") -> tuple[dict, bytes]:
                                      "roughnessFactor": roughness},
         })
     mesh = {"name": name, "primitives": primitives, "extras": {"targetNames": list(rig.names)}}
+    if rig.embedding is not None:
+        mesh["extras"][_LANDMARKS] = _embedding_extras(rig)
     if rig.names:
         mesh["weights"] = [0.0] * len(rig.names)
     binary = bins.blob()
@@ -137,6 +141,38 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head") -> tuple[dict, bytes]:
         "buffers": [{"byteLength": len(binary)}],
     }
     return gltf, binary
+
+
+def _embedding_extras(rig: Rig) -> dict:
+    """The landmark embedding as JSON: each landmark's triangle by its three vertex ids
+    (face order is not kept by a GLB round trip), its barycentric coordinates and flags."""
+    e = rig.embedding
+    out = {
+        "vertices": rig.faces[e.triangle].tolist(),
+        "bary": np.round(e.bary, 9).tolist(),
+        "mask": e.mask.astype(bool).tolist(),
+    }
+    if e.contour is not None:
+        out["contour"] = e.contour.astype(bool).tolist()
+    return out
+
+
+def _embedding_from_extras(spec: dict, faces: np.ndarray, source: str) -> LandmarkEmbedding:
+    try:
+        corners = np.asarray(spec["vertices"], dtype=np.int64).reshape(-1, 3)
+        bary = np.asarray(spec["bary"], dtype=np.float64).reshape(-1, 3)
+        mask = np.asarray(spec["mask"], dtype=bool)
+        contour = np.asarray(spec["contour"], dtype=bool) if "contour" in spec else None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise MeshFormatError(f"{source}: damaged landmark embedding in the mesh's extras ({exc})") from None
+    lookup = {tuple(f): i for i, f in enumerate(faces.tolist())}
+    try:
+        triangle = np.array([lookup[tuple(c)] for c in corners.tolist()], dtype=np.int64)
+    except KeyError:
+        raise MeshFormatError(f"{source}: the landmark embedding names a triangle the mesh lacks") from None
+    if not (len(bary) == len(mask) == len(triangle)) or (contour is not None and len(contour) != len(mask)):
+        raise MeshFormatError(f"{source}: the landmark embedding's arrays differ in length")
+    return LandmarkEmbedding(triangle, bary, mask, contour)
 
 
 def write_glb(path: str | Path, rig: Rig, name: str = "physrig_head") -> None:
@@ -290,8 +326,14 @@ def read_glb(path: str | Path) -> Rig:
         names = names[: D.shape[0]] + [f"target{i}" for i in range(len(names), D.shape[0])]
     if all(i is not None for i in ids_all):
         ids = np.concatenate(ids_all)
-        if np.array_equal(np.sort(ids), np.arange(len(ids))):
-            order = np.empty_like(ids)
-            order[ids] = np.arange(len(ids))  # file position of each rig vertex
+        n = int(ids.max()) + 1 if len(ids) else 0
+        if ids.min(initial=0) >= 0 and np.array_equal(np.unique(ids), np.arange(n)):
+            # Rig order restored; a vertex two parts share was written once per part.
+            order = np.empty(n, dtype=np.int64)
+            order[ids] = np.arange(len(ids))  # a file position of each rig vertex
             V, D, F = V[order], D[:, order], ids[F]
-    return Rig(V, D, names, F, np.concatenate(face_part), parts)
+    embedding = None
+    spec = (mesh.get("extras") or {}).get(_LANDMARKS)
+    if spec is not None:
+        embedding = _embedding_from_extras(spec, F, source)
+    return Rig(V, D, names, F, np.concatenate(face_part), parts, embedding)

@@ -1,5 +1,6 @@
 """Tracking: video decoding, face detection, landmark models (ONNX on onnxruntime), the tracking loop."""
 
+from tracking._canonical import canonical_face
 from tracking._detector import Detection, FaceDetector, ssd_anchors, weighted_nms
 from tracking._filter import OneEuroFilter, OneEuroParams
 from tracking._geometry import Roi
@@ -11,6 +12,7 @@ from tracking._tracker import FaceTracker, FaceTrackerOptions, FaceTrackerResult
 from tracking._video import Frame, VideoSource
 
 __all__ = [
+    "canonical_face",
     "Detection",
     "FaceDetector",
     "FaceTracker",

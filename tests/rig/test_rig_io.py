@@ -157,3 +157,23 @@ def test_not_a_glb_is_an_error(tmp_path):
     p.write_bytes(b"GIF89a" + b"\0" * 40)
     with pytest.raises(MeshFormatError, match="not a GLB"):
         read_glb(p)
+
+
+def test_glb_carries_the_landmark_embedding(tmp_path):
+    """The embedding rides in the mesh's extras and survives the GLB's reordering of the
+    triangles by part (the triangles here are interleaved: skin, eye, skin, eye)."""
+    from dataclasses import replace
+
+    from rig import LandmarkEmbedding
+
+    rig = tetra_rig()
+    rig = replace(rig, face_part=np.array([0, 1, 0, 1]))
+    embedding = LandmarkEmbedding(np.array([3, 1, 2]), np.array([[0.2, 0.3, 0.5], [1.0, 0.0, 0.0], [0.1, 0.1, 0.8]]),
+                                  np.array([True, False, True]), np.array([False, False, True]))
+    write_glb(tmp_path / "r.glb", replace(rig, embedding=embedding))
+    back = read_glb(tmp_path / "r.glb")
+    assert back.embedding is not None
+    np.testing.assert_allclose(back.embedding.points(back.neutral, back.faces), embedding.points(rig.neutral, rig.faces),
+                               atol=1e-7)
+    np.testing.assert_array_equal(back.embedding.mask, embedding.mask)
+    np.testing.assert_array_equal(back.embedding.contour, embedding.contour)

@@ -1,0 +1,177 @@
+"""Expression cloning: exactness under known maps, and its refusals.
+
+The exact answer is known when the target is the source under an affine map ``A``,
+remeshed so that no vertex is a source vertex: each target vertex lies at barycentric
+``b`` in source triangle ``t``, so its true motion is ``A · (b · delta[t])``.
+"""
+
+import numpy as np
+import pytest
+
+from physrig import CorrespondenceError
+from rig import CloneOptions, Rig, clone_rig
+from rig._cloning import cylindrical_projection, local_maps
+from tests.characters import remesh
+
+#: Stable landmarks used as correspondences (eye and mouth corners, nose, brows, chin, cheeks).
+IDS = [33, 133, 362, 263, 1, 6, 168, 48, 278, 61, 291, 0, 17, 152, 10, 70, 105, 336, 334, 50, 280]
+
+
+@pytest.fixture(scope="module")
+def source(default_rig):
+    from pipeline._synth import ensure_embedding
+
+    return ensure_embedding(default_rig)
+
+
+def _points(rig):
+    return rig.embedding.points(rig.neutral, rig.faces)[IDS]
+
+
+def _affine():
+    th = np.radians(20.0)
+    R = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
+    A = R @ np.array([[1.15, 0.12, 0.0], [0.0, 0.9, 0.08], [0.05, 0.0, 1.05]])  # non-uniform scale and shear
+    return A, np.array([0.01, -0.02, 0.03])
+
+
+def _remeshed(source, A, b):
+    V2, F2, tri, bary, face_of = remesh(source.neutral, source.faces)
+    target = Rig(V2 @ A.T + b, np.zeros((0, len(V2), 3)), [], F2, source.face_part[face_of], source.part_names)
+    truth = np.einsum("ij,kijl->kil", bary, source.deltas[:, source.faces[tri]]) @ A.T
+    return target, truth
+
+
+def _relative_rms(result, truth):
+    err = result.rig.deltas - truth
+    return np.sqrt((err ** 2).sum(axis=(1, 2)) / np.maximum((truth ** 2).sum(axis=(1, 2)), 1e-30))
+
+
+@pytest.mark.parametrize("method", ["mvt", "dt"])
+def test_target_equal_to_source_gets_the_source_deltas(source, method):
+    P = _points(source)
+    result = clone_rig(source, source, P, P, CloneOptions(method=method))
+    assert len(result.uncovered) == 0
+    np.testing.assert_allclose(result.rig.deltas, source.deltas, rtol=0, atol=1e-9)
+    assert result.rig.names == source.names
+
+
+def test_affine_remeshed_target_gets_the_mapped_deltas(source):
+    A, b = _affine()
+    target, truth = _remeshed(source, A, b)
+    result = clone_rig(source, target, _points(source), _points(source) @ A.T + b)
+    assert len(result.uncovered) == 0
+    rel = _relative_rms(result, truth)
+    assert rel.max() <= 0.02, (source.names[int(rel.argmax())], rel.max())
+    # The warp reproduces an affine map exactly (its polynomial part).
+    np.testing.assert_allclose(result.deformed_source, source.neutral @ A.T + b, atol=1e-9)
+    np.testing.assert_allclose(result.affine, np.hstack([A, b[:, None]]), atol=1e-9)
+
+
+def test_deformation_transfer_on_the_affine_remeshed_target(source):
+    """DT samples each target triangle's gradient at four points, so on another tessellation
+    it is approximate: within 3% overall (measured 2.0%), against MVT's 0.02%."""
+    A, b = _affine()
+    target, truth = _remeshed(source, A, b)
+    result = clone_rig(source, target, _points(source), _points(source) @ A.T + b, CloneOptions(method="dt"))
+    err = result.rig.deltas - truth
+    assert np.sqrt((err ** 2).sum() / (truth ** 2).sum()) <= 0.03
+
+
+def test_the_seeds_surface_frames_are_exact_for_a_similarity(source):
+    """With the seed's literal frames (normal + tangent, bounding-box ratios), a rotation
+    with a uniform scale is transferred exactly: the boxes scale by s on every axis."""
+    th = np.radians(30.0)
+    s = 1.2
+    A = s * np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+    b = np.array([0.0, 0.05, 0.0])
+    target, truth = _remeshed(source, A, b)
+    result = clone_rig(source, target, _points(source), _points(source) @ A.T + b, CloneOptions(frames="surface"))
+    assert _relative_rms(result, truth).max() <= 1e-6
+
+
+def test_local_maps_are_the_affine_map():
+    """On a curved patch under an affine map every vertex's map is that map."""
+    from rig._shapes import icosphere
+
+    V, F = icosphere(2)
+    A = np.array([[1.3, 0.2, 0.0], [0.0, 0.7, 0.1], [0.1, 0.0, 1.1]])
+    maps = local_maps(V, V @ A.T, F)
+    np.testing.assert_allclose(maps, np.broadcast_to(A, maps.shape), atol=1e-9)
+
+
+def test_cylindrical_projection_finds_points_across_the_seam():
+    """Points on a cylinder's surface, including those straddling the seam at the back
+    (angle ±π), land on the triangle that holds them with the right barycentric weights."""
+    n_a, n_h = 32, 6
+    ang = np.linspace(-np.pi, np.pi, n_a, endpoint=False) + np.pi / n_a  # no vertex exactly on the seam
+    h = np.linspace(-0.1, 0.1, n_h)
+    V = np.array([[0.1 * np.sin(a), y, 0.1 * np.cos(a)] for y in h for a in ang])
+    F = []
+    for j in range(n_h - 1):
+        for i in range(n_a):
+            a, b = j * n_a + i, j * n_a + (i + 1) % n_a
+            F += [[a, b, a + n_a], [b, b + n_a, a + n_a]]
+    F = np.array(F)
+    rng = np.random.default_rng(1)
+    tri = rng.integers(0, len(F), 200)
+    tri[:4] = [2 * (n_a - 1), 2 * (n_a - 1) + 1, 2 * (2 * n_a - 1), 2 * (2 * n_a - 1) + 1]  # seam triangles
+    bary = rng.dirichlet(np.ones(3), 200)
+    P = np.einsum("ij,ijk->ik", bary, V[F[tri]])
+    found, fb, gap = cylindrical_projection(V, F, P, np.zeros(3))
+    np.testing.assert_array_equal(found, tri)
+    np.testing.assert_allclose(fb, bary, atol=1e-9)
+    assert gap.max() < 1e-12
+
+
+def test_target_vertices_the_source_does_not_cover_get_no_motion(source):
+    """A vertex far from the face (a hat's brim) gets no motion and is reported."""
+    V = np.vstack([source.neutral, [[0.0, 0.30, 0.0], [0.02, 0.30, 0.0], [0.0, 0.30, 0.02]]])
+    n = len(source.neutral)
+    F = np.vstack([source.faces, [[n, n + 1, n + 2]]])
+    target = Rig(V, np.zeros((0, len(V), 3)), [], F, np.append(source.face_part, 0), source.part_names)
+    P = _points(source)
+    result = clone_rig(source, target, P, P)
+    np.testing.assert_array_equal(result.uncovered, [n, n + 1, n + 2])
+    assert np.abs(result.rig.deltas[:, n:]).max() == 0.0
+    np.testing.assert_allclose(result.rig.deltas[:, :n], source.deltas, atol=1e-9)
+
+
+def test_non_manifold_target_is_handled(source):
+    """A fin (a third triangle on an existing edge) makes the target non-manifold; cloning
+    still gives every vertex its motion."""
+    V = np.vstack([source.neutral, source.neutral[source.faces[0]].mean(axis=0) + [0, 0, 0.001]])
+    n = len(source.neutral)
+    a, b = source.faces[0, :2]
+    F = np.vstack([source.faces, [[a, b, n]]])
+    target = Rig(V, np.zeros((0, len(V), 3)), [], F, np.append(source.face_part, 0), source.part_names)
+    P = _points(source)
+    result = clone_rig(source, target, P, P)
+    np.testing.assert_allclose(result.rig.deltas[:, :n], source.deltas, atol=1e-9)
+    assert np.isfinite(result.rig.deltas[:, n]).all()
+    dt = clone_rig(source, target, P, P, CloneOptions(method="dt"))
+    assert np.abs(dt.rig.deltas[:, :n] - source.deltas).max() < 1e-3
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda P: P[:3], "at least 4 correspondences"),
+    (lambda P: np.vstack([P[:5], P[:1]]), "same source point"),
+    (lambda P: P * [1, 1, 0], "on a plane"),
+    (lambda P: np.where(np.arange(len(P))[:, None] == 2, np.nan, P), "NaN"),
+])
+def test_bad_correspondences(source, make, message):
+    P = make(_points(source))
+    with pytest.raises(CorrespondenceError, match=message):
+        clone_rig(source, source, P, P)
+
+
+def test_local_maps_on_a_planar_patch_keep_the_normal():
+    """A flat grid says nothing about its normal: the map scales it by the mean in-plane
+    ratio, orientation kept (no collapse of normal motion, no mirror)."""
+    x, y = np.meshgrid(np.arange(5.0), np.arange(5.0))
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(25)], axis=1) * 0.01
+    F = np.array([[i * 5 + j, i * 5 + j + 1, i * 5 + j + 5] for i in range(4) for j in range(4)]
+                 + [[i * 5 + j + 1, i * 5 + j + 6, i * 5 + j + 5] for i in range(4) for j in range(4)])
+    A = np.diag([2.0, 0.5, 1.0])
+    maps = local_maps(V, V @ A.T, F)
+    np.testing.assert_allclose(maps[12], np.diag([2.0, 0.5, 1.0]), atol=1e-9)
