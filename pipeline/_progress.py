@@ -27,3 +27,27 @@ def progress_bar(label: str, total: int | None) -> Iterator[Callable[[], None]]:
                   disable=not console.is_terminal) as progress:
         task = progress.add_task(label, total=total)
         yield lambda: progress.advance(task)
+
+
+class StageProgress:
+    """One progress bar per stage of a pipeline, with fps and time left; call the object
+    with a stage's name to advance that bar by one frame. Thread-safe (rich's lock)."""
+
+    def __init__(self) -> None:
+        self._progress = None
+        self._tasks: dict[str, int] = {}
+
+    def start(self, names: list[str], total: int | None) -> None:
+        console = Console(file=sys.stderr)
+        self._progress = Progress(TextColumn("[bold]{task.description:>9s}"), BarColumn(), MofNCompleteColumn(),
+                                  _FpsColumn(), TimeRemainingColumn(), console=console, transient=False,
+                                  disable=not console.is_terminal)
+        self._tasks = {name: self._progress.add_task(name, total=total) for name in names}
+        self._progress.start()
+
+    def __call__(self, name: str) -> None:
+        self._progress.advance(self._tasks[name])
+
+    def stop(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()

@@ -202,6 +202,108 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
     return Performance(W, list(rig.names), pose, K, res, track.timestamps, offsets)
 
 
+class OnlineSolver:
+    """Fits frames as they arrive, for a streaming pipeline (``physrig animate``).
+
+    The focal length and the actor calibration need data: the first ``warmup`` seconds
+    (or up to the end of ``neutral``) are held back, the focal length estimated and the
+    performer calibrated on them (the least expressive second within, or ``neutral``),
+    then those frames are fitted and every later one at once, warm-started from the last.
+    Results come out in frame order.
+
+    Parameters
+    ----------
+    rig : Rig
+        With a landmark embedding.
+    frame_size : (int, int)
+        Width and height of the video, pixels.
+    focal : float or None
+        Pixels; None estimates it.
+    neutral : (float, float) or None
+        Seconds of neutral face; None finds the least expressive second of the warm-up.
+    warmup : float
+        Seconds held back before fitting starts.
+    """
+
+    #: Give up waiting for faces after this long: fit with a focal guess and no calibration.
+    MAX_WAIT = 10.0
+
+    def __init__(self, rig, frame_size, focal: float | None = None, neutral: tuple[float, float] | None = None,
+                 calibrate_actor: bool = True, warmup: float = 2.0, options=None):
+        if rig.embedding is None:
+            raise RigFormatError("the rig has no landmark embedding; build one with `physrig embed --rig RIG -o RIG_EMBEDDED`")
+        self.rig = rig
+        self.size = tuple(frame_size)
+        self.focal = focal
+        self.neutral = neutral
+        self.calibrate_actor = calibrate_actor
+        self.until = neutral[1] if neutral is not None else warmup
+        self.options = options
+        self.fitter = None
+        self.K = None
+        self.offsets = np.zeros((len(rig.embedding.triangle), 3))
+        self.calibration_frames = np.zeros(0, dtype=np.int64)
+        self._held: list[tuple[int, float, np.ndarray]] = []
+
+    @staticmethod
+    def _present(landmarks: np.ndarray) -> bool:
+        return int(np.isfinite(landmarks).all(axis=1).sum()) >= 6
+
+    def push(self, index: int, timestamp: float, landmarks: np.ndarray) -> list[tuple[int, object]]:
+        """Add one frame's landmarks (L, 2), NaN when absent. Returns the frames fitted now as
+        ``(index, FrameFit or None)`` (None: no face)."""
+        L = len(self.rig.embedding.triangle)
+        if landmarks.shape != (L, 2):
+            raise RigFormatError(f"the track has {landmarks.shape[0]} landmarks per frame, the rig's embedding {L}; "
+                                 "track and rig do not match")
+        if self.fitter is None:
+            self._held.append((index, timestamp, np.asarray(landmarks, dtype=np.float64)))
+            faces = sum(self._present(l) for _, _, l in self._held)
+            if (timestamp >= self.until and faces >= 6) or timestamp >= self.until + self.MAX_WAIT:
+                return self._start()
+            return []
+        return [(index, self._fit(landmarks))]
+
+    def finish(self) -> list[tuple[int, object]]:
+        """The frames still held (a clip shorter than the warm-up)."""
+        return self._start() if self.fitter is None and self._held else []
+
+    def _fit(self, landmarks):
+        if not self._present(landmarks):
+            self.fitter.reset()  # an absent frame: the next present one starts cleanly
+            return None
+        return self.fitter.fit(np.asarray(landmarks, dtype=np.float64))
+
+    def _start(self) -> list[tuple[int, object]]:
+        from rig import FitOptions, SubspaceFitter
+
+        held, self._held = self._held, []
+        landmarks = np.stack([l for _, _, l in held])
+        times = np.array([t for _, t, _ in held])
+        present = np.flatnonzero([self._present(l) for l in landmarks])
+        width, height = self.size
+        if self.focal is None:
+            self.focal = estimate_focal(self.rig, landmarks, present, width, height) if len(present) else 1.2 * width
+        self.K = intrinsics(self.focal, width, height)
+        options = self.options or FitOptions()
+        if self.calibrate_actor and len(present):
+            if self.neutral is not None:
+                frames = np.intersect1d(np.flatnonzero((times >= self.neutral[0]) & (times <= self.neutral[1])), present)
+                if len(frames) == 0:
+                    raise NoFaceError(f"no frame with a face between {self.neutral[0]} s and {self.neutral[1]} s "
+                                      "for calibration")
+            else:
+                first = SubspaceFitter(self.rig, self.K, options)
+                W0 = np.full((len(held), len(self.rig.names)), np.nan)
+                for k in present:
+                    W0[k] = first.fit(landmarks[k]).weights
+                frames = np.intersect1d(least_expressive(W0, times), present)
+            self.offsets = calibrate(self.rig, self.K, landmarks, frames)
+            self.calibration_frames = np.array([held[k][0] for k in frames])
+        self.fitter = SubspaceFitter(self.rig, self.K, options, self.offsets)
+        return [(index, self._fit(l)) for (index, _, l) in held]
+
+
 def save_performance(path: Path, perf: Performance) -> None:
     with atomic_output(path, "performance file") as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, weights=perf.weights, names=np.asarray(perf.names), pose=perf.pose, K=perf.K,

@@ -178,6 +178,45 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--max-distance", type=_positive(float), default=0.015,
                    help="target vertices farther than this from the warped source (metres) get no motion")
 
+    an = sub.add_parser("animate", formatter_class=fmt, help="video in, physically based animated face out (MP4, CSV, GLB, PC2)",
+                        description="Track the face in a video, fit head pose and the 52 ARKit weights, drive the "
+                                    "character (cloned from the default head when it has no shapes of its own), give "
+                                    "it physical secondary motion with a spring mesh, keep it natural with the seed's "
+                                    "energy (beta), render it and write the MP4 (input and render side by side), with "
+                                    "optional Live Link Face CSV, animated GLB and PC2 point cache. Stages run "
+                                    "concurrently; their results are cached, so a second run with another --beta does "
+                                    "not track again. A report (timings, residuals, frames with no face) is written "
+                                    "beside the MP4.")
+    an.add_argument("video", type=Path, help="the performance: a video file or a folder of images")
+    an.add_argument("-o", "--output", type=Path, default=Path("out/animate.mp4"), help="the MP4 to write")
+    an.add_argument("--character", default=None, metavar="MESH|RIG",
+                    help="the character: a mesh (.obj/.glb, cloned), a rig with the 52 shapes, or 'canonical-face' "
+                         "(MediaPipe's canonical face) (default: the built-in head)%(default).0s")
+    an.add_argument("--beta", default="1.0", metavar="B|MAP",
+                    help="weight of the simulation against the blendshape subspace: a number >= 0, or a per-vertex map "
+                         "(.json regions or .npy)")
+    an.add_argument("--stiffness", type=_positive(float), default=10.0, help="spring stiffness k, N/m")
+    an.add_argument("--damping", type=_non_negative(float), default=0.02, help="spring damping c, N·s/m")
+    an.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
+    an.add_argument("--thickness", type=_positive(float), default=0.01, help="soft-tissue shell thickness, metres")
+    an.add_argument("--no-physics", action="store_true", help="the blendshape animation alone, no spring mesh")
+    an.add_argument("--layout", choices=("side-by-side", "render"), default="side-by-side",
+                    help="the input with its landmarks beside the render, or the render alone")
+    an.add_argument("--csv", type=Path, default=None, help="also write the weights as Live Link Face CSV%(default).0s")
+    an.add_argument("--glb", type=Path, default=None,
+                    help="also write the character with its morph targets and the animation as GLB%(default).0s")
+    an.add_argument("--pc2", type=Path, default=None,
+                    help="also write the physics-enriched surface as a PC2 point cache (Blender axes)%(default).0s")
+    an.add_argument("--report", type=Path, default=None, help="the JSON report (default: OUTPUT with .report.json)%(default).0s")
+    an.add_argument("--start", type=_non_negative(float), default=None, help="seconds into the video to start%(default).0s")
+    an.add_argument("--end", type=_positive(float), default=None, help="seconds into the video to stop%(default).0s")
+    an.add_argument("--focal", type=_positive(float), default=None, help="focal length in pixels (default: estimated)%(default).0s")
+    an.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
+                    help="seconds of neutral face for the calibration (default: the least expressive second of the first two)%(default).0s")
+    an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
+    an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache")
+    an.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0, help="MSAA samples under EGL")
+
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "
                                    "filled with tetrahedra, every tetrahedron edge a spring; its boundary nodes are "
@@ -292,6 +331,42 @@ def _cmd_clone(args) -> int:
     return 0
 
 
+def _cmd_animate(args) -> int:
+    from pipeline._animate import AnimateConfig, run_animate
+    from pipeline._progress import StageProgress
+
+    try:
+        beta = float(args.beta)
+        if not beta >= 0:
+            raise ValueError
+    except ValueError:
+        beta = args.beta
+        if not Path(beta).suffix.lower() in (".json", ".npy"):
+            raise UnknownExpressionError(f"--beta must be a number >= 0 or a .json/.npy map, found {args.beta!r}")
+    try:
+        config = AnimateConfig(
+            video=args.video, output=args.output, character=args.character, beta=beta, stiffness=args.stiffness,
+            damping=args.damping, density=args.density, thickness=args.thickness, physics=not args.no_physics,
+            layout=args.layout, csv=args.csv, glb=args.glb, pc2=args.pc2, report=args.report, start=args.start,
+            end=args.end, focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration,
+            cache=not args.no_cache, samples=args.samples,
+        )
+    except ValueError as exc:
+        raise UnknownExpressionError(str(exc)) from None
+    report = run_animate(config, StageProgress())
+    slowest = max(report["stages"].items(), key=lambda kv: kv[1]["ms_per_frame"])
+    print(f"wrote {config.output} ({report['frames']} frames, {report['duration_s']:.2f} s) in {report['wall_s']:.1f} s: "
+          f"real-time factor {report['realtime_factor']:.2f}, slowest stage {slowest[0]} "
+          f"{slowest[1]['ms_per_frame']:.1f} ms/frame; report {config.report_path}")
+    for key in ("csv", "glb", "pc2"):
+        if key in report["outputs"]:
+            print(f"wrote {report['outputs'][key]}")
+    if report["no_face_frames"]:
+        n = sum(b - a + 1 for a, b in report["no_face_frames"])
+        print(f"physrig animate: warning: no face in {n} of {report['frames']} frames (see the report)", file=sys.stderr)
+    return 0
+
+
 def _cmd_jiggle(args) -> int:
     from pipeline._jiggle import JiggleConfig, run_jiggle
 
@@ -351,7 +426,7 @@ def _cmd_preview(args) -> int:
 
 _COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track, "embed": _cmd_embed,
              "solve": _cmd_solve, "synth": _cmd_synth,
-             "clone": _cmd_clone, "jiggle": _cmd_jiggle}
+             "clone": _cmd_clone, "animate": _cmd_animate, "jiggle": _cmd_jiggle}
 
 
 def main(argv: list[str] | None = None) -> int:

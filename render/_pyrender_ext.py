@@ -53,6 +53,20 @@ class _Renderer(pyrender.Renderer):
         self._program_cache = _StableProgramCache()
         self._samples = int(samples)
 
+    #: Set by the owner: read back only the colour (skips the depth readback and its linearization).
+    color_only = False
+
+    def _read_main_framebuffer(self, scene, flags):
+        if not self.color_only or flags & pyrender.RenderFlags.DEPTH_ONLY:
+            return super()._read_main_framebuffer(scene, flags)
+        w, h = self._main_fb_dims
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
+        GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
+        GL.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
+        color = np.frombuffer(GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE), dtype=np.uint8)
+        return np.flip(color.reshape(h, w, 3), axis=0), None
+
     def _configure_main_framebuffer(self):
         fresh = self._main_fb is None or self._main_fb_dims != (self.viewport_width, self.viewport_height)
         super()._configure_main_framebuffer()

@@ -160,8 +160,9 @@ class RenderResult:
     ----------
     color : ndarray, uint8, (H, W, 3)
         RGB image.
-    depth : ndarray, float32, (H, W)
-        Distance from the camera along its axis, metres; 0 where nothing was drawn.
+    depth : ndarray, float32, (H, W), or None
+        Distance from the camera along its axis, metres; 0 where nothing was drawn. None
+        when the renderer was made with ``depth=False``.
     """
 
     color: np.ndarray
@@ -183,9 +184,13 @@ class FaceRenderer:
     options : RenderOptions
     camera : Camera, optional
         Defaults to :func:`frame_camera` on ``rest``.
+    depth : bool
+        Read the depth buffer back too (``RenderResult.depth``); False saves its readback
+        where only the picture is wanted (under EGL; OSMesa always reads both).
     """
 
-    def __init__(self, rest, faces, face_part, part_names, options: RenderOptions = RenderOptions(), camera: Camera | None = None):
+    def __init__(self, rest, faces, face_part, part_names, options: RenderOptions = RenderOptions(),
+                 camera: Camera | None = None, depth: bool = True):
         from rig import part_material, vertex_normals  # rig is an earlier stage: render may use it
 
         self._vertex_normals = vertex_normals
@@ -231,6 +236,9 @@ class FaceRenderer:
             self._scene.add(pr.DirectionalLight(color=np.ones(3), intensity=intensity), pose=_look_from(np.asarray(direction, float), target))
         try:
             self._renderer = ext.OffscreenRenderer(options.width, options.height, samples=options.samples)
+            inner = getattr(self._renderer, "_renderer", None)
+            if inner is not None and not depth:
+                inner.color_only = True
         except Exception as exc:  # pyrender raises bare errors when the context cannot be made
             raise GLPlatformError(
                 f"cannot create an offscreen OpenGL context on {self.platform} ({type(exc).__name__}: {exc}); "

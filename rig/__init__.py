@@ -3,8 +3,9 @@
 from rig._closest import closest_points
 from rig._cloning import CloneOptions, CloneResult, SurfaceMap, clone_rig
 from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
-from rig._gltf import read_glb, rig_to_gltf, write_glb
+from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
+from rig._physrig import PhysicalRigging, beta_map
 from rig._mesh import Mesh, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
 from rig._secondary import SecondaryMotion, face_boundary
@@ -13,6 +14,10 @@ from rig._tetra import TetMesh, boundary_faces, enclosed_volume, extrude_shell, 
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, load_rig, part_material, save_rig
 
 __all__ = [
+    "Animation",
+    "primitive_vertices",
+    "PhysicalRigging",
+    "beta_map",
     "CloneOptions",
     "CloneResult",
     "SurfaceMap",

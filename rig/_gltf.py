@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -80,8 +81,58 @@ def _glb_bytes(gltf: dict, binary: bytes) -> bytes:
     ])
 
 
-def rig_to_gltf(rig: Rig, name: str = "physrig_head") -> tuple[dict, bytes]:
-    """The glTF JSON and binary buffer of ``rig``: one mesh, a primitive per part.
+@dataclass(frozen=True)
+class Animation:
+    """A performance for the GLB: morph-target weights and the head's rigid motion over time.
+
+    Attributes
+    ----------
+    times : ndarray, float, (T,)
+        Seconds, increasing.
+    weights : ndarray, float, (T, K)
+        One row per time, the rig's K shapes.
+    rotation : ndarray, float, (T, 4) or None
+        Unit quaternions ``(x, y, z, w)`` (glTF's order) of the head, rig to world.
+    translation : ndarray, float, (T, 3) or None
+        Metres, world (+Y up).
+    """
+
+    times: np.ndarray
+    weights: np.ndarray
+    rotation: np.ndarray | None = None
+    translation: np.ndarray | None = None
+
+
+def primitive_vertices(rig: Rig) -> np.ndarray:
+    """The rig vertex behind each vertex of the GLB, in file order (a primitive per part,
+    each with its sorted vertices): the order an importer that merges the primitives
+    (Blender) gives the mesh, and so the order of a point cache that goes with it."""
+    return np.concatenate([np.unique(rig.faces[rig.face_part == k]) for k in range(len(rig.part_names))
+                           if (rig.face_part == k).any()])
+
+
+def _add_animation(gltf: dict, bins: _BinBuilder, animation: Animation, K: int) -> None:
+    times = np.asarray(animation.times, dtype=np.float32)
+    if times.ndim != 1 or len(times) == 0 or (len(times) > 1 and not (np.diff(times) > 0).all()):
+        raise ValueError("animation times must be a non-empty, increasing (T,) array")
+    weights = np.asarray(animation.weights, dtype=np.float32)
+    if weights.shape != (len(times), K):
+        raise ValueError(f"animation weights must be (T, {K}) = ({len(times)}, {K}), found {weights.shape}")
+    t = bins.add(times, "SCALAR", None, minmax=True)
+    samplers = [{"input": t, "output": bins.add(weights.reshape(-1), "SCALAR", None), "interpolation": "LINEAR"}]
+    channels = [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
+    for path, values, kind in (("rotation", animation.rotation, "VEC4"), ("translation", animation.translation, "VEC3")):
+        if values is None:
+            continue
+        values = np.asarray(values, dtype=np.float32)
+        channels.append({"sampler": len(samplers), "target": {"node": 0, "path": path}})
+        samplers.append({"input": t, "output": bins.add(values, kind, None), "interpolation": "LINEAR"})
+    gltf["animations"] = [{"name": "performance", "samplers": samplers, "channels": channels}]
+
+
+def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | None = None) -> tuple[dict, bytes]:
+    """The glTF JSON and binary buffer of ``rig``: one mesh, a primitive per part, and the
+    ``animation`` if given.
 
     Returns
     -------
@@ -128,6 +179,9 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head") -> tuple[dict, bytes]:
         mesh["extras"][_LANDMARKS] = _embedding_extras(rig)
     if rig.names:
         mesh["weights"] = [0.0] * len(rig.names)
+    extra: dict = {}
+    if animation is not None:
+        _add_animation(extra, bins, animation, len(rig.names))
     binary = bins.blob()
     gltf = {
         "asset": {"version": "2.0", "generator": "physrig"},
@@ -139,6 +193,7 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head") -> tuple[dict, bytes]:
         "accessors": bins.accessors,
         "bufferViews": bins.views,
         "buffers": [{"byteLength": len(binary)}],
+        **extra,
     }
     return gltf, binary
 
@@ -175,9 +230,10 @@ def _embedding_from_extras(spec: dict, faces: np.ndarray, source: str) -> Landma
     return LandmarkEmbedding(triangle, bary, mask, contour)
 
 
-def write_glb(path: str | Path, rig: Rig, name: str = "physrig_head") -> None:
-    """Write ``rig`` as a GLB file with its blendshapes as named morph targets (atomically)."""
-    gltf, binary = rig_to_gltf(rig, name)
+def write_glb(path: str | Path, rig: Rig, name: str = "physrig_head", animation: Animation | None = None) -> None:
+    """Write ``rig`` as a GLB file with its blendshapes as named morph targets, and the
+    ``animation`` if given (atomically)."""
+    gltf, binary = rig_to_gltf(rig, name, animation)
     data = _glb_bytes(gltf, binary)
     with atomic_output(path, "GLB file") as tmp:
         tmp.write_bytes(data)

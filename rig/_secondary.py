@@ -13,7 +13,7 @@ import numpy as np
 
 from rig._mesh import boundary_loops
 from rig._spring import SpringIntegrator, SpringModel, SpringState, build_spring_model
-from rig._tetra import TetMesh, extrude_shell
+from rig._tetra import TetMesh, extrude_shell, tet_volumes
 
 
 def face_boundary(mesh: TetMesh, F: np.ndarray, thin: float = 0.5) -> np.ndarray:
@@ -55,6 +55,9 @@ class SecondaryMotion:
         self.state: SpringState | None = None
         self._targets = None
         self._rest_length = None
+        #: Tetrahedra found inverted and repaired, over the run (see :meth:`advance`).
+        self.repaired = 0
+        self._volume = np.abs(tet_volumes(mesh.X, mesh.T))
 
     @classmethod
     def for_surface(cls, V: np.ndarray, F: np.ndarray, thickness: float = 0.01, layers: int = 1,
@@ -70,6 +73,28 @@ class SecondaryMotion:
         rest = self.mesh.rest_positions(np.asarray(surface, dtype=np.float64))
         targets = _apply(pose, rest[self.model.boundary])
         return rest, targets, self.integrator.rest_lengths(rest)
+
+    def _repair(self, rest_world: np.ndarray) -> None:
+        """Edge springs alone have no preference between a tetrahedron and its mirror image:
+        one turned inside out (a sudden stop can do it) would stay so. Put the free nodes of
+        inverted tetrahedra back at the frame's rest shape, at rest."""
+        # Inverted relative to the frame's own rest shape, where that is clearly not flat (the
+        # blendshape pose may fold a thin tetrahedron: then that is its rest, and one passing
+        # through flat is on its way, not broken).
+        rest = tet_volumes(rest_world, self.mesh.T)
+        clear = np.abs(rest) > 0.25 * self._volume
+        flipped = clear & (tet_volumes(self.state.x, self.mesh.T) * np.sign(rest) < 0)
+        if not flipped.any():
+            return
+        nodes = np.unique(self.mesh.T[flipped])
+        nodes = nodes[~self.model.boundary[nodes]]
+        st = self.state
+        st.x[nodes] = rest_world[nodes]
+        st.v[nodes] = 0.0
+        if st.x_prev is not None:
+            st.x_prev[nodes] = rest_world[nodes]
+            st.v_prev[nodes] = 0.0
+        self.repaired += int(flipped.sum())
 
     def reset(self, surface: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:
         """Start at rest on ``surface`` (n, 3, rig space) under ``pose`` (4, 4); returns ``surface``."""
@@ -94,14 +119,18 @@ class SecondaryMotion:
         -------
         ndarray, float64, (n, 3)
             The simulated surface, ``M_spring``, in rig space.
+
+        Tetrahedra that a step turns inside out are repaired (their free nodes put back
+        at rest on this frame's shape; counted in :attr:`repaired`).
         """
         pose = np.eye(4) if pose is None else np.asarray(pose, dtype=np.float64)
         if self.state is None:
             return self.reset(surface, pose)
-        _, targets, rest_length = self._frame(surface, pose)
+        rest, targets, rest_length = self._frame(surface, pose)
         self.integrator.step(self.state, self.state, dt, targets=targets, rest_length=rest_length,
                              targets_from=self._targets, rest_length_from=self._rest_length)
         self._targets, self._rest_length = targets, rest_length
+        self._repair(_apply(pose, rest))
         x = self.state.x[: self.mesh.n_surface]
         inv = np.linalg.inv(pose)
         return _apply(inv, x)

@@ -108,8 +108,8 @@ class FaceDetector:
         onnxruntime intra-op threads.
     """
 
-    def __init__(self, model: Path, min_score: float = 0.5, threads: int | None = None):
-        self._session = session(model, threads)
+    def __init__(self, model: Path, min_score: float = 0.5, threads: int | None = None, spin: bool = True):
+        self._session = session(model, threads, spin)
         self._input = self._session.get_inputs()[0].name
         self.anchors = ssd_anchors()
         self.min_score = min_score

@@ -50,8 +50,8 @@ class LandmarkResult:
 class LandmarkModel:
     """Runs the landmark model on a region of a frame."""
 
-    def __init__(self, model: Path, threads: int | None = None):
-        self._session = session(model, threads)
+    def __init__(self, model: Path, threads: int | None = None, spin: bool = True):
+        self._session = session(model, threads, spin)
         self._input = self._session.get_inputs()[0].name
 
     def run(self, frame: np.ndarray, roi: Roi) -> LandmarkResult:

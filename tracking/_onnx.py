@@ -10,7 +10,7 @@ import onnxruntime as ort
 from physrig import AssetError
 
 
-def session(path: Path, threads: int | None = None) -> ort.InferenceSession:
+def session(path: Path, threads: int | None = None, spin: bool = True) -> ort.InferenceSession:
     """An inference session for ``path``: extended graph optimizations, sequential
     execution, ``threads`` intra-op threads (default: the machine's cores, at most 4).
 
@@ -18,6 +18,9 @@ def session(path: Path, threads: int | None = None) -> ort.InferenceSession:
     element-wise ops of the PReLUs (``Relu + alpha * Min``) between them, and the 2x69
     reorders it inserts cost more than it gains (landmark model, 2 cores: 8.4 ms with
     EXTENDED against 9.5 ms with ALL).
+
+    ``spin=False`` stops idle intra-op threads from spin-waiting between runs: right when
+    other stages (rendering, encoding) share the cores, as in ``physrig animate``.
     """
     if not Path(path).is_file():
         raise AssetError(f"model {path} is missing; run `physrig assets` to build it")
@@ -27,4 +30,6 @@ def session(path: Path, threads: int | None = None) -> ort.InferenceSession:
     opts.intra_op_num_threads = threads or min(4, os.cpu_count() or 1)
     opts.inter_op_num_threads = 1
     opts.log_severity_level = 3
+    if not spin:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])

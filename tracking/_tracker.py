@@ -39,6 +39,9 @@ class FaceTrackerOptions:
         The temporal filter; None for raw landmarks.
     threads : int or None
         onnxruntime threads per model.
+    spin : bool
+        Let onnxruntime's idle threads spin-wait (fastest alone; off when other work
+        shares the cores).
     """
 
     model_dir: Path | None = None
@@ -47,6 +50,7 @@ class FaceTrackerOptions:
     face_index: int = 0
     smoothing: OneEuroParams | None = field(default_factory=OneEuroParams)
     threads: int | None = None
+    spin: bool = True
 
 
 @dataclass(frozen=True)
@@ -92,8 +96,9 @@ class FaceTracker:
 
             model_dir = face_model_dir()
         self.options = options
-        self._detector = FaceDetector(Path(model_dir) / "face_detector.onnx", options.min_detection_confidence, options.threads)
-        self._landmarks = LandmarkModel(Path(model_dir) / "face_landmarks_detector.onnx", options.threads)
+        self._detector = FaceDetector(Path(model_dir) / "face_detector.onnx", options.min_detection_confidence, options.threads,
+                                       options.spin)
+        self._landmarks = LandmarkModel(Path(model_dir) / "face_landmarks_detector.onnx", options.threads, options.spin)
         self._filter = OneEuroFilter(options.smoothing) if options.smoothing is not None else None
         self._last: LandmarkResult | None = None
         self._last_centre: np.ndarray | None = None

@@ -1,0 +1,226 @@
+"""Concurrent stages joined by bounded queues: the slowest stage, not the sum, sets the speed.
+
+Each stage is a thread that takes items from its input queue, transforms them (one item
+may yield none, one or several: a stage may hold items back), and puts the results on
+its output queue; ``None`` marks the end. A stage's failure stops them all and is
+reported with the stage's name; so is Ctrl-C. Each stage records its busy time (not the
+time it waits on its queues), so the overlap can be measured.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+from physrig import PhysrigError
+
+_END = None
+
+
+@dataclass
+class StageStats:
+    """Busy seconds of each item a stage handled."""
+
+    name: str
+    busy: list[float] = field(default_factory=list)
+    items: int = 0
+
+
+class StageError(Exception):
+    """A stage failed: ``stage`` names it, ``error`` is what it raised."""
+
+    def __init__(self, stage: str, error: BaseException):
+        super().__init__(f"{stage}: {error}")
+        self.stage = stage
+        self.error = error
+
+
+@dataclass
+class Stage:
+    """One stage.
+
+    Attributes
+    ----------
+    name : str
+    work : callable
+        ``work(item) -> iterable of items``; for the first stage, ``work(None)`` is called
+        once and yields every item (the source).
+    flush : callable or None
+        ``flush() -> iterable of items`` at the end of the input (what was held back).
+    close : callable or None
+        ``close(ok)`` at the very end, in the stage's thread, whatever happened (``ok``:
+        the whole pipeline succeeded so far from this stage's view).
+    setup : callable or None
+        Called first, in the stage's thread (for resources bound to a thread, like an
+        OpenGL context).
+    """
+
+    name: str
+    work: Callable[[object], Iterable[object]]
+    flush: Callable[[], Iterable[object]] | None = None
+    close: Callable[[bool], None] | None = None
+    setup: Callable[[], None] | None = None
+
+
+class Pipeline:
+    """Runs stages in threads joined by queues of ``depth`` items."""
+
+    def __init__(self, stages: list[Stage], depth: int = 6, on_item: Callable[[str], None] | None = None):
+        self.stages = stages
+        self.stats = {s.name: StageStats(s.name) for s in stages}
+        self._queues = [queue.Queue(maxsize=depth) for _ in range(len(stages) - 1)]
+        self._stop = threading.Event()
+        self._errors: list[StageError] = []
+        self._on_item = on_item
+        self.wall = 0.0
+
+    def _put(self, q: queue.Queue, item) -> bool:
+        while not self._stop.is_set():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _get(self, q: queue.Queue):
+        while not self._stop.is_set():
+            try:
+                return True, q.get(timeout=0.1)
+            except queue.Empty:
+                continue
+        return False, None
+
+    def _run(self, k: int) -> None:
+        stage = self.stages[k]
+        stats = self.stats[stage.name]
+        out = self._queues[k] if k < len(self._queues) else None
+        ok = False
+
+        def emit(items) -> bool:
+            t0 = time.perf_counter()
+            produced = iter(items)
+            while True:
+                try:
+                    item = next(produced)
+                except StopIteration:
+                    break
+                finally:
+                    stats.busy.append(time.perf_counter() - t0)
+                if out is not None and not self._put(out, item):
+                    return False
+                stats.items += 1
+                if self._on_item is not None:
+                    self._on_item(stage.name)
+                t0 = time.perf_counter()
+            return True
+
+        try:
+            if stage.setup is not None:
+                stage.setup()
+            if k == 0:
+                if not emit(stage.work(None)):
+                    return
+            else:
+                while True:
+                    got, item = self._get(self._queues[k - 1])
+                    if not got:
+                        return
+                    if item is _END:
+                        break
+                    if not emit(stage.work(item)):
+                        return
+            if stage.flush is not None and not emit(stage.flush()):
+                return
+            if out is not None:
+                self._put(out, _END)
+            ok = True
+        except BaseException as exc:  # noqa: BLE001 - reported with the stage's name, re-raised by run()
+            self._errors.append(StageError(stage.name, exc))
+            self._stop.set()
+        finally:
+            if stage.close is not None:
+                try:
+                    stage.close(ok and not self._stop.is_set())
+                except BaseException as exc:  # noqa: BLE001
+                    self._errors.append(StageError(stage.name, exc))
+                    self._stop.set()
+
+    def run_sequential(self) -> None:
+        """Run every stage in this thread, one item at a time through all of them: the
+        baseline whose time is the sum of the stages (benchmarks/animate.py)."""
+        t0 = time.perf_counter()
+        ok = False
+
+        def timed(k, items):
+            stats = self.stats[self.stages[k].name]
+            produced = iter(items)
+            while True:
+                t = time.perf_counter()
+                try:
+                    item = next(produced)
+                except StopIteration:
+                    stats.busy.append(time.perf_counter() - t)
+                    return
+                stats.busy.append(time.perf_counter() - t)
+                stats.items += 1
+                if k + 1 < len(self.stages):
+                    timed(k + 1, self.stages[k + 1].work(item))
+
+        try:
+            for stage in self.stages:
+                if stage.setup is not None:
+                    stage.setup()
+            try:
+                timed(0, self.stages[0].work(None))
+                for k, stage in enumerate(self.stages):
+                    if stage.flush is not None:
+                        timed(k, stage.flush())
+                ok = True
+            except BaseException as exc:  # noqa: BLE001
+                name = next((s.name for s in self.stages), "")
+                raise StageError(name, exc) from None
+        finally:
+            for stage in self.stages:
+                if stage.close is not None:
+                    stage.close(ok)
+            self.wall = time.perf_counter() - t0
+
+    def run(self) -> None:
+        """Run to the end. Raises :class:`StageError` for the first stage that failed, or
+        ``KeyboardInterrupt`` (after every stage has stopped and closed)."""
+        threads = [threading.Thread(target=self._run, args=(k,), name=f"physrig-{s.name}", daemon=True)
+                   for k, s in enumerate(self.stages)]
+        t0 = time.perf_counter()
+        for t in threads:
+            t.start()
+        try:
+            for t in threads:
+                while t.is_alive():
+                    t.join(timeout=0.2)
+        except KeyboardInterrupt:
+            self._stop.set()
+            for t in threads:
+                t.join()
+            raise
+        finally:
+            self.wall = time.perf_counter() - t0
+        if self._errors:
+            first = self._errors[0]
+            if isinstance(first.error, KeyboardInterrupt):
+                raise KeyboardInterrupt
+            raise first
+
+
+def named_error(error: StageError) -> BaseException:
+    """The stage's error with the stage named in its message (same class for physrig's errors)."""
+    inner = error.error
+    if isinstance(inner, PhysrigError):
+        try:
+            return type(inner)(f"{error.stage} stage: {inner}")
+        except TypeError:
+            return inner
+    return inner

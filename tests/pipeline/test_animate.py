@@ -1,0 +1,277 @@
+"""``physrig animate`` end to end on synthetic video, and the physics layer it runs.
+
+The physics checks drive the layer directly with exact head poses and weights: what a
+user relies on is that a head shake makes the cheeks trail and settle, that β = 0 keeps
+the face in its blendshape subspace, and that a still head with slow expressions gives
+back the animation.
+"""
+
+import json
+import os
+from fractions import Fraction
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO, assert_clean_failure
+
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def layer_rig(default_rig):
+    return default_rig
+
+
+def _yaw(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    P = np.eye(4)
+    P[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    return P
+
+
+def test_head_turn_makes_the_cheeks_trail_then_settle(layer_rig):
+    """A quick head turn (25° in 0.4 s, minimum jerk), then stillness: while the head
+    speeds up, the cheeks' free nodes trail behind it (their motion in head space points
+    against the turn); after it stops, their motion decays."""
+    from pipeline._animate import PhysicsLayer
+
+    rig = layer_rig
+    layer = PhysicsLayer(rig, beta=1e6)  # the simulation itself, through the energy
+    surface = np.arange(rig.n_vertices)[np.isin(np.arange(rig.n_vertices), layer.skin)]
+    free = layer.skin[~layer.sim.model.boundary[: len(layer.skin)]]
+    X = rig.neutral
+    cheeks = free[(np.abs(X[free, 0]) > 0.03) & (X[free, 2] > 0.03) & (X[free, 1] < 0.0) & (X[free, 1] > -0.07)]
+    assert len(cheeks) > 20 and len(surface) == len(layer.skin)
+    tangent = np.stack([X[cheeks, 2], np.zeros(len(cheeks)), -X[cheeks, 0]], axis=1)  # d(R(yaw) x)/d yaw
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    T, turn = 60, 12
+    s = np.clip(np.arange(T) / turn, 0, 1)
+    yaw = np.radians(25) * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    w = np.zeros(len(rig.names))
+    trail, size = [], []
+    for k in range(T):
+        M, _ = layer.step(w, _yaw(yaw[k]), 1 / FPS)
+        d = M[cheeks] - X[cheeks]
+        trail.append(np.mean(np.einsum("ij,ij->i", d, tangent)))
+        size.append(np.mean(np.linalg.norm(d, axis=1)))
+    trail, size = np.array(trail), np.array(size)
+    speeding_up = slice(1, turn // 2)
+    assert (trail[speeding_up] < 0).all(), trail[speeding_up]  # behind the head
+    assert size[:turn + 6].max() > 5e-5  # a visible trail: > 0.05 mm on average
+    assert size[-10:].max() < 0.3 * size[:turn + 6].max()  # settles
+    from rig import tet_volumes
+
+    assert (tet_volumes(layer.sim.state.x, layer.sim.mesh.T) > 0).all()
+
+
+def test_beta_zero_keeps_the_physics_in_the_subspace(layer_rig):
+    from pipeline._animate import PhysicsLayer
+
+    rig = layer_rig
+    layer = PhysicsLayer(rig, beta=0.0)
+    B = rig.deltas.reshape(len(rig.names), -1).T
+    w = np.zeros(len(rig.names))
+    w[rig.index("jawOpen")] = 0.4
+    worst = 0.0
+    for k in range(20):
+        M, simulated = layer.step(w, _yaw(np.radians(20) * np.sin(k / 3)), 1 / FPS)
+        x = (M - rig.neutral).reshape(-1)
+        coef, *_ = np.linalg.lstsq(B, x, rcond=None)
+        worst = max(worst, float(np.abs(B @ coef - x).max()))
+    assert worst <= 1e-9
+    assert np.abs(simulated - rig.evaluate(w)).max() > 1e-5  # the simulation itself was off the subspace
+
+
+def test_still_head_and_slow_expression_give_the_animation(layer_rig):
+    """The jaw opening fully over 6 s (eased), the head still: the output is the
+    animation within 0.1 mm (measured 0.05 mm; over 3 s it is 0.2 mm)."""
+    from pipeline._animate import PhysicsLayer
+
+    rig = layer_rig
+    layer = PhysicsLayer(rig, beta=1.0)
+    T = int(6 * FPS)
+    worst = 0.0
+    for k in range(T):
+        w = np.zeros(len(rig.names))
+        x = k / (T - 1)
+        w[rig.index("jawOpen")] = x * x * (3 - 2 * x)
+        M, _ = layer.step(w, np.eye(4), 1 / FPS)
+        worst = max(worst, float(np.abs(M - rig.evaluate(w)).max()))
+    assert worst <= 1e-4
+
+
+# ----------------------------------------------------------------------------- end to end
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    """A 2.5 s synthetic performance (the first second neutral), 640x480 at 30 fps, with
+    an audio track added (a 440 Hz tone, AAC)."""
+    import av
+
+    from pipeline._synth import SynthConfig, run_synth
+
+    out = run_synth(SynthConfig(output=tmp_path_factory.mktemp("clip"), seconds=2.5, neutral_seconds=1.0, seed=3))
+    with_audio = out / "with_audio.mp4"
+    with av.open(str(out / "video.mp4")) as vin, av.open(str(with_audio), "w") as cout:
+        vs = cout.add_stream_from_template(vin.streams.video[0])
+        aus = cout.add_stream("aac", rate=44100, layout="mono")
+        aus.time_base = Fraction(1, 44100)
+        for packet in vin.demux(vin.streams.video[0]):
+            if packet.dts is not None:
+                packet.stream = vs
+                cout.mux(packet)
+        t = np.arange(int(2.5 * 44100)) / 44100
+        tone = (0.2 * np.sin(2 * np.pi * 440 * t)).astype(np.float32)
+        for start in range(0, len(tone), 1024):  # AAC's frame size
+            frame = av.AudioFrame.from_ndarray(tone[None, start:start + 1024].copy(), format="fltp", layout="mono")
+            frame.sample_rate, frame.pts, frame.time_base = 44100, start, Fraction(1, 44100)
+            for packet in aus.encode(frame):
+                cout.mux(packet)
+        for packet in aus.encode(None):
+            cout.mux(packet)
+    return out
+
+
+@pytest.fixture(scope="module")
+def animated(clip, tmp_path_factory):
+    from tests.conftest import run_physrig
+
+    out = tmp_path_factory.mktemp("animate")
+    home = out / "home"
+    env = {"PHYSRIG_HOME": str(home)}
+    _link_assets(home)
+    args = ("animate", clip / "with_audio.mp4", "-o", out / "out.mp4", "--csv", out / "w.csv", "--glb", out / "a.glb",
+            "--pc2", out / "a.pc2")
+    first = run_physrig(*args, env=env)
+    assert first.returncode == 0, first.stderr
+    report = json.loads((out / "out.report.json").read_text())
+    again = run_physrig("animate", clip / "with_audio.mp4", "-o", out / "beta3.mp4", "--beta", "3", env=env)
+    assert again.returncode == 0, again.stderr
+    return out, report, json.loads((out / "beta3.report.json").read_text()), env
+
+
+def _link_assets(home):
+    """A fresh cache home that shares the built assets (its animate cache starts empty)."""
+    from physrig._paths import cache_home
+
+    home.mkdir(parents=True, exist_ok=True)
+    for name in ("rig", "face_landmarker"):
+        if not (home / name).exists():
+            os.symlink(cache_home() / name, home / name)
+
+
+def test_animate_recovers_the_weights(clip, animated, default_rig):
+    import csv
+
+    from pipeline._solve import observable_shapes
+    from pipeline._synth import ensure_embedding
+
+    out, report, _, _ = animated
+    truth = np.load(clip / "truth.npz")
+    rows = list(csv.reader(open(out / "w.csv")))
+    assert len(rows) - 1 == len(truth["weights"])  # every frame has a face
+    W = np.array([[float(v) for v in r[2:54]] for r in rows[1:]])
+    obs = observable_shapes(ensure_embedding(default_rig))
+    assert np.abs(W[:, obs] - truth["weights"][:, obs]).mean() <= 0.05
+    assert report["fit"]["residual_px_median"] < 3.0
+    assert report["no_face_frames"] == []
+
+
+def test_output_video_matches_the_input(clip, animated):
+    import av
+
+    out, report, _, _ = animated
+    with av.open(str(clip / "with_audio.mp4")) as src, av.open(str(out / "out.mp4")) as dst:
+        n_in = sum(1 for _ in src.decode(video=0))
+        vs = dst.streams.video[0]
+        n_out = sum(1 for _ in dst.decode(vs))
+        assert n_out == n_in == report["frames"] == 75
+        assert float(vs.average_rate) == pytest.approx(FPS)
+        assert (vs.codec_context.width, vs.codec_context.height) == (1280, 480)  # input and render side by side
+    with av.open(str(out / "out.mp4")) as dst:
+        assert dst.streams.audio, "the input's audio was not copied"
+        audio = dst.streams.audio[0]
+        assert float(audio.duration * audio.time_base) == pytest.approx(2.5, abs=0.1)
+
+
+def test_exports_read_back(animated, default_rig):
+    import struct
+
+    from pipeline._export import GLTF_TO_BLENDER, read_pc2
+    from rig import primitive_vertices, read_glb
+
+    out, report, _, _ = animated
+    points, start, rate = read_pc2(out / "a.pc2")
+    order = primitive_vertices(default_rig)
+    assert points.shape == (75, len(order), 3) and rate == pytest.approx(1 / FPS)
+    # The first frames are the neutral start: the surface at rest, in Blender's axes.
+    np.testing.assert_allclose(points[0], default_rig.neutral[order] @ GLTF_TO_BLENDER.T, atol=2e-3)
+    rig = read_glb(out / "a.glb")
+    assert rig.names == default_rig.names and rig.n_vertices == default_rig.n_vertices
+    data = (out / "a.glb").read_bytes()
+    length = struct.unpack("<I", data[12:16])[0]
+    gltf = json.loads(data[20:20 + length])
+    (animation,) = gltf["animations"]
+    assert {c["target"]["path"] for c in animation["channels"]} == {"weights", "rotation", "translation"}
+    times = gltf["accessors"][animation["samplers"][0]["input"]]
+    assert times["count"] == 75 and times["max"][0] == pytest.approx(74 / FPS, abs=1e-4)
+    weights = gltf["accessors"][animation["samplers"][0]["output"]]
+    assert weights["count"] == 75 * 52
+    assert set(report["stages"]) == {"decode", "track", "solve", "simulate", "render", "encode"}
+
+
+def test_second_run_with_another_beta_uses_the_cache(animated):
+    _, first, second, _ = animated
+    assert first["cache"]["track"] == "miss" and first["cache"]["solve"] == "miss"
+    assert second["cache"]["track"] == "hit" and second["cache"]["solve"] == "hit"
+    assert second["stages"]["track"]["ms_per_frame"] < 0.2 * first["stages"]["track"]["ms_per_frame"]
+
+
+def test_ctrl_c_leaves_no_output_and_a_trustworthy_cache(clip, tmp_path):
+    """SIGINT mid-run: exit 130, no output or temporary file, no cache entry; then the same
+    command runs to the end."""
+    home = tmp_path / "home"
+    _link_assets(home)
+    env = dict(os.environ, PHYSRIG_HOME=str(home))
+    cmd = [sys.executable, "-m", "pipeline", "animate", str(clip / "video.mp4"), "-o", str(tmp_path / "out.mp4"),
+           "--pc2", str(tmp_path / "a.pc2")]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)  # well into the stages (setup takes about 3 s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["home"]  # no output, no partial file
+    assert not list((home / "animate").glob("track-*")) if (home / "animate").exists() else True
+    done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "out.mp4").is_file() and (tmp_path / "a.pc2").is_file()
+
+
+def test_bad_input_names_the_stage(physrig, clip, tmp_path):
+    blank = tmp_path / "blank"
+    blank.mkdir()
+    import cv2
+
+    for k in range(10):
+        cv2.imwrite(str(blank / f"{k:03d}.png"), np.full((240, 320, 3), 40, np.uint8))
+    assert_clean_failure(physrig("animate", tmp_path / "missing.mp4", "-o", tmp_path / "o.mp4"), "video not found")
+    (tmp_path / "not_a_video.mp4").write_bytes(b"not a video at all")
+    assert_clean_failure(physrig("animate", tmp_path / "not_a_video.mp4", "-o", tmp_path / "o.mp4"),
+                         "decode stage: cannot open")
+    assert_clean_failure(physrig("animate", blank, "-o", tmp_path / "o.mp4", "--no-cache"), "solve stage: no face found")
+    (tmp_path / "beta.json").write_text('{"default": -2}')
+    assert_clean_failure(physrig("animate", clip / "video.mp4", "-o", tmp_path / "o.mp4", "--beta", tmp_path / "beta.json"),
+                         "simulate stage: beta must be finite and >= 0")
+    (tmp_path / "empty.obj").write_text("v 0 0 0\n")
+    assert_clean_failure(physrig("animate", clip / "video.mp4", "-o", tmp_path / "o.mp4", "--character",
+                                 tmp_path / "empty.obj"), "character stage: .*no faces|character stage: .*triangles")
+    assert_clean_failure(physrig("animate", clip / "video.mp4", "-o", tmp_path / "o.mp4", "--stiffness", "-1"),
+                         "must be positive")
+    assert not (tmp_path / "o.mp4").exists()
