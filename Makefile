@@ -8,8 +8,14 @@ STAMP  := $(VENV)/.physrig-installed
 
 .PHONY: demo test setup assets clean-venv
 
+# The mission in one command: a synthetic performance (physrig renders a face with exact
+# ground truth), then video in, physically based animated character out: tracked,
+# fitted, cloned onto a second character (MediaPipe's canonical face), simulated, side by
+# side in out/demo.mp4, with the animation as GLB and Live Link Face CSV.
 demo: setup
-	$(BIN)/physrig preview -o out/demo.mp4
+	$(BIN)/physrig synth -o out/demo_performance --seconds 6 --neutral-seconds 1 --seed 7
+	$(BIN)/physrig animate out/demo_performance/video.mp4 --character canonical-face -o out/demo.mp4 \
+		--glb out/demo.glb --csv out/demo.csv
 
 test: setup
 	$(BIN)/python -m pytest

@@ -123,6 +123,37 @@ class _Cache:
         self.status[kind] = "hit"
         return data
 
+    def landmarks(self, key: str):
+        """A cached track's landmarks, read a frame at a time (constant memory): an open file
+        and the frame count, or None."""
+        if self.directory is None:
+            return None
+        path = self.directory / f"track-{key}.f32"
+        meta = self.load("track", key)
+        if meta is None or not path.is_file():
+            self.status["track"] = "miss"
+            return None
+        if "frames" not in meta or "landmarks" not in meta:
+            self.status["track"] = "damaged (format), rebuilt"
+            return None
+        frames, L = int(meta["frames"]), int(meta["landmarks"])
+        if path.stat().st_size != frames * L * 2 * 4:
+            self.status["track"] = "damaged (size), rebuilt"
+            return None
+        return open(path, "rb"), frames, L
+
+    def landmark_writer(self, key: str):
+        """A temporary raw file for a track's landmarks, renamed into place by :meth:`commit_landmarks`."""
+        if self.directory is None:
+            return None
+        self.directory.mkdir(parents=True, exist_ok=True)
+        return open(self.directory / f".track-{key}.f32.{os.getpid()}.partial", "wb")
+
+    def commit_landmarks(self, key: str, fh, frames: int, L: int) -> None:
+        fh.close()
+        os.replace(fh.name, self.directory / f"track-{key}.f32")
+        self.save("track", key, frames=np.int64(frames), landmarks=np.int64(L))
+
     def save(self, kind: str, key: str, **arrays) -> None:
         if self.directory is None:
             return
@@ -365,7 +396,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     track_key = _key("track", __version__, _hash_file(video), config.start, config.end,
                      repr(replace(tracker_options, model_dir=None)), models)
     solve_key = _key("solve", track_key, _hash_file(default_rig_path()), config.focal, config.neutral, config.calibrate)
-    cached_track = cache.load("track", track_key)
+    cached_track = cache.landmarks(track_key)
     cached_solve = cache.load("solve", solve_key) if cached_track is not None else None
     if cached_track is None:
         cache.status.setdefault("solve", "miss")
@@ -379,7 +410,8 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     out_w = render_w + (left_w if config.layout == "side-by-side" else 0)
     render_options = RenderOptions(render_w, render_h, samples=config.samples)
 
-    track_rows: list[tuple[float, np.ndarray | None]] = []
+    L_count = len(source.embedding.triangle)
+    track_out = {"fh": None, "frames": 0}
     solver = OnlineSolver(source, (width, height), config.focal, config.neutral, config.calibrate)
     perf_rows: dict[int, tuple] = {}
     held: dict[int, _Frame] = {}
@@ -400,24 +432,35 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     def track_setup():
         if cached_track is None:
             state["tracker"] = FaceTracker(tracker_options)
+            track_out["fh"] = cache.landmark_writer(track_key)
 
     def track(item: _Frame):
         k = state["count"]
         state["count"] += 1
         if cached_track is not None:
-            if k >= len(cached_track["landmarks"]):
-                raise RigFormatError("the cached track is shorter than the video; remove $PHYSRIG_HOME/animate")
-            L = cached_track["landmarks"][k]
+            fh, frames, L_cached = cached_track
+            if k >= frames or L_cached != L_count:
+                raise RigFormatError("the cached track does not match the video; remove $PHYSRIG_HOME/animate")
+            L = np.frombuffer(fh.read(L_count * 8), dtype="<f4").reshape(L_count, 2)
             item.landmarks = None if not np.isfinite(L).all() else L.astype(np.float64)
         else:
             result = state["tracker"].detect_for_video(item.rgb, item.time * 1000.0 + k * 1e-6)
             item.landmarks = result.landmarks
-            track_rows.append((item.time, None if result.landmarks is None else result.landmarks.astype(np.float32)))
+            if track_out["fh"] is not None:
+                row = np.full((L_count, 2), np.nan, "<f4") if result.landmarks is None else result.landmarks
+                track_out["fh"].write(np.asarray(row, dtype="<f4").tobytes())
+                track_out["frames"] += 1
         yield item
 
     def track_close(ok):
         if state["tracker"] is not None:
             state["tracker"].close()
+        if cached_track is not None:
+            cached_track[0].close()
+        if not ok and track_out["fh"] is not None:  # nothing half-written is kept
+            track_out["fh"].close()
+            Path(track_out["fh"].name).unlink(missing_ok=True)
+            track_out["fh"] = None
 
     def solve(item: _Frame):
         k = item.index
@@ -531,8 +574,13 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
         progress.start([s.name for s in stages], total)
     try:
         pipeline.run_sequential() if sequential else pipeline.run()
-    except StageError as exc:
-        raise named_error(exc) from None
+    except BaseException as exc:
+        if track_out["fh"] is not None:  # the run failed: its track is not kept
+            track_out["fh"].close()
+            Path(track_out["fh"].name).unlink(missing_ok=True)
+        if isinstance(exc, StageError):
+            raise named_error(exc) from None
+        raise
     finally:
         if progress is not None:
             progress.stop()
@@ -551,11 +599,8 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     if audio:
         _mux_audio(video_target, video, config.output, start_t, end_t)
         video_target.unlink()
-    if cached_track is None:
-        L = len(source.embedding.triangle)
-        cache.save("track", track_key, timestamps=np.array([t for t, _ in track_rows]),
-                   landmarks=np.stack([l if l is not None else np.full((L, 2), np.nan, np.float32)
-                                       for _, l in track_rows]))
+    if track_out["fh"] is not None:
+        cache.commit_landmarks(track_key, track_out["fh"], track_out["frames"], L_count)
     if cached_solve is None:
         cache.save("solve", solve_key, weights=weights, pose=poses, residual=residual)
     K_cam = solver.K if solver.K is not None else None
@@ -573,7 +618,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     stage_report = {}
     busy_total = 0.0
     for name, st in pipeline.stats.items():
-        busy = float(np.sum(st.busy))
+        busy = float(st.busy)
         busy_total += busy
         stage_report[name] = {"ms_per_frame": 1000 * busy / max(frames, 1), "busy_s": busy, "frames": st.items}
     report = {

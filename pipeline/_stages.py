@@ -12,7 +12,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable
 
 from physrig import PhysrigError
@@ -22,10 +22,11 @@ _END = None
 
 @dataclass
 class StageStats:
-    """Busy seconds of each item a stage handled."""
+    """Busy seconds of a stage (a sum: memory stays flat however long the video) and the
+    items it produced."""
 
     name: str
-    busy: list[float] = field(default_factory=list)
+    busy: float = 0.0
     items: int = 0
 
 
@@ -109,7 +110,7 @@ class Pipeline:
                 except StopIteration:
                     break
                 finally:
-                    stats.busy.append(time.perf_counter() - t0)
+                    stats.busy += time.perf_counter() - t0
                 if out is not None and not self._put(out, item):
                     return False
                 stats.items += 1
@@ -163,9 +164,9 @@ class Pipeline:
                 try:
                     item = next(produced)
                 except StopIteration:
-                    stats.busy.append(time.perf_counter() - t)
+                    stats.busy += time.perf_counter() - t
                     return
-                stats.busy.append(time.perf_counter() - t)
+                stats.busy += time.perf_counter() - t
                 stats.items += 1
                 if k + 1 < len(self.stages):
                     timed(k + 1, self.stages[k + 1].work(item))

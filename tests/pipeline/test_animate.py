@@ -226,6 +226,40 @@ def test_exports_read_back(animated, default_rig):
     assert set(report["stages"]) == {"decode", "track", "solve", "simulate", "render", "encode"}
 
 
+GLTF_VALIDATOR = "2.0.0-dev.3.10"
+
+
+def _gltf_validator() -> str:
+    """NODE_PATH of Khronos' glTF validator (npm ``gltf-validator``), installed once into
+    the cache as test set-up."""
+    import shutil
+
+    from physrig._paths import cache_home
+
+    prefix = cache_home() / "tools" / f"gltf-validator-{GLTF_VALIDATOR}"
+    if not (prefix / "node_modules" / "gltf-validator").is_dir():
+        assert shutil.which("npm"), "the glTF check needs Node.js and npm (scripts/system-deps.sh installs them)"
+        tmp = prefix.with_name(prefix.name + ".partial")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        done = subprocess.run(["npm", "install", "--prefix", str(tmp), "--no-audit", "--no-fund",
+                               f"gltf-validator@{GLTF_VALIDATOR}"], capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-2000:]
+        tmp.rename(prefix)
+    return str(prefix / "node_modules")
+
+
+def test_glb_passes_the_khronos_validator(animated):
+    out, _, _, _ = animated
+    node_path = _gltf_validator()
+    done = subprocess.run(["node", str(REPO / "tests" / "gltf_validate.js"), str(out / "a.glb")], capture_output=True,
+                          text=True, env=dict(os.environ, NODE_PATH=node_path), timeout=120)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["errors"] == 0 and summary["warnings"] == 0, summary["messages"]
+    assert summary["info"]["animations"] == 1
+
+
 def test_second_run_with_another_beta_uses_the_cache(animated):
     _, first, second, _ = animated
     assert first["cache"]["track"] == "miss" and first["cache"]["solve"] == "miss"
