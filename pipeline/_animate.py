@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import InputNotFoundError, NoFaceError, PhysrigError, RigFormatError, __version__
+from physrig import InputNotFoundError, NoFaceError, PhysrigError, RigFormatError, TetrahedralizationError, __version__
 
 #: OpenCV camera axes (x right, y down, z forward) to OpenGL's (y up, looking down -z).
 CV_TO_GL = np.diag([1.0, -1.0, -1.0])
@@ -47,7 +47,7 @@ class AnimateConfig:
     stiffness: float = 10.0
     damping: float = 0.02
     density: float = 1050.0
-    thickness: float = 0.01
+    thickness: float | None = None
     physics: bool = True
     layout: str = "side-by-side"
     csv: Path | None = None
@@ -65,7 +65,7 @@ class AnimateConfig:
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, found {self.layout!r}")
-        for name in ("stiffness", "density", "thickness"):
+        for name in ("stiffness", "density") + (("thickness",) if self.thickness is not None else ()):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, found {getattr(self, name)}")
         if not self.damping >= 0:
@@ -220,19 +220,50 @@ class PhysicsLayer:
         False: the output is the blendshape animation itself.
     """
 
-    def __init__(self, rig, beta=1.0, stiffness=10.0, damping=0.02, density=1050.0, thickness=0.01, physics=True):
+    #: Shell thicknesses tried in turn when none is given: a coarse or folded mesh (a face
+    #: with fused lips) cannot take the thickest without inverting.
+    THICKNESSES = (0.01, 0.005, 0.0025)
+
+    def __init__(self, rig, beta=1.0, stiffness=10.0, damping=0.02, density=1050.0, thickness=None, physics=True):
         from rig import PhysicalRigging, SecondaryMotion
 
         self.rig = rig
         self.skin = _skin(rig)
         self.energy = PhysicalRigging(rig, beta)
         self.sim = None
+        self.thickness = None
+        self.left_out = 0
         if physics:
-            remap = np.full(rig.n_vertices, -1, dtype=np.int64)
-            remap[self.skin] = np.arange(len(self.skin))
             F = rig.faces[np.isin(rig.faces, self.skin).all(axis=1)]
-            self.sim = SecondaryMotion.for_surface(rig.neutral[self.skin], remap[F], thickness=thickness,
-                                                   density=density, stiffness=stiffness, damping=damping)
+            tries = (thickness,) if thickness is not None else self.THICKNESSES
+            self.sim, self.thickness, self.left_out = self._build(rig, F, tries, density, stiffness, damping)
+
+    def _build(self, rig, F, tries, density, stiffness, damping):
+        """The shell under the skin triangles ``F``, at the first thickness of ``tries`` that
+        works. Triangles that fold too sharply to extrude at any thickness (fused lips, the
+        seam of a closed eye: at most a tenth of them) are left out, their vertices then
+        following the animation. Returns the simulation, its thickness, the count left out."""
+        from rig import SecondaryMotion
+
+        left_out, error = 0, None
+        for h in tries:
+            for _ in range(3):
+                skin = np.unique(F)
+                remap = np.full(rig.n_vertices, -1, dtype=np.int64)
+                remap[skin] = np.arange(len(skin))
+                try:
+                    sim = SecondaryMotion.for_surface(rig.neutral[skin], remap[F], thickness=h, density=density,
+                                                      stiffness=stiffness, damping=damping)
+                except TetrahedralizationError as exc:
+                    error, bad = exc, getattr(exc, "faces", None)
+                    if bad is None or left_out + len(bad) > 0.1 * len(rig.faces):
+                        break
+                    F = np.delete(F, bad, axis=0)
+                    left_out += len(bad)
+                    continue
+                self.skin = skin
+                return sim, h, left_out
+        raise TetrahedralizationError(f"{error}; or run without physics (--no-physics)")
 
     def reset(self) -> None:
         if self.sim is not None:
@@ -646,7 +677,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
         "no_face_frames": _ranges([int(k) for k in np.flatnonzero(~present)]),
         "physics": {"on": config.physics, "repaired_tetrahedra": physics.sim.repaired if physics.sim else 0, "beta": config.beta if not isinstance(config.beta, Path) else str(config.beta),
                     "stiffness": config.stiffness, "damping": config.damping, "density": config.density,
-                    "thickness": config.thickness},
+                    "thickness": physics.thickness, "triangles_left_out": physics.left_out},
         "character": config.character or "default",
         "outputs": {k: str(v) for k, v in (("video", config.output), ("csv", config.csv), ("glb", config.glb),
                                            ("pc2", config.pc2)) if v is not None},

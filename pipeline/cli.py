@@ -198,7 +198,8 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--stiffness", type=_positive(float), default=10.0, help="spring stiffness k, N/m")
     an.add_argument("--damping", type=_non_negative(float), default=0.02, help="spring damping c, N·s/m")
     an.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
-    an.add_argument("--thickness", type=_positive(float), default=0.01, help="soft-tissue shell thickness, metres")
+    an.add_argument("--thickness", type=_positive(float), default=None,
+                    help="soft-tissue shell thickness, metres (default: 1 cm, or 5 or 2.5 mm where the mesh cannot take it)%(default).0s")
     an.add_argument("--no-physics", action="store_true", help="the blendshape animation alone, no spring mesh")
     an.add_argument("--layout", choices=("side-by-side", "render"), default="side-by-side",
                     help="the input with its landmarks beside the render, or the render alone")

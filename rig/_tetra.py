@@ -245,10 +245,12 @@ def _shell(V, F, thickness, layers, smooth, max_rounds=40):
             return X, T, np.repeat(np.arange(layers + 1), n), h
         faces = np.unique(np.nonzero(bad)[0] // 3 % len(F))
         h[np.unique(F[faces])] *= 0.7  # thin the shell where it folds over itself
-    raise TetrahedralizationError(
+    error = TetrahedralizationError(
         f"cannot extrude a shell of thickness {thickness:g} m without inverted tetrahedra at {len(faces)} "
         "triangles, even thinned; use a smaller thickness, or smooth the surface"
     )
+    error.faces = faces  # the triangles that would not extrude (a caller may leave them out)
+    raise error
 
 
 def extrude_shell(V: np.ndarray, F: np.ndarray, thickness: float = 0.01, layers: int = 1,
