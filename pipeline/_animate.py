@@ -432,7 +432,6 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     if cached_track is None:
         cache.status.setdefault("solve", "miss")
 
-
     # Output geometry: the input (scaled to at most MAX_HEIGHT) beside a 4:3 render of the same height.
     out_h = min(height, MAX_HEIGHT)
     scale = out_h / height
@@ -628,8 +627,10 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     residual = np.array([r[3] for r in rows])
     present = np.isfinite(residual)
     if audio:
-        _mux_audio(video_target, video, config.output, start_t, end_t)
-        video_target.unlink()
+        try:
+            _mux_audio(video_target, video, config.output, start_t, end_t)
+        finally:
+            video_target.unlink(missing_ok=True)
     if track_out["fh"] is not None:
         cache.commit_landmarks(track_key, track_out["fh"], track_out["frames"], L_count)
     if cached_solve is None:

@@ -89,7 +89,7 @@ def test_beta_zero_keeps_the_physics_in_the_subspace(layer_rig):
 
 def test_still_head_and_slow_expression_give_the_animation(layer_rig):
     """The jaw opening fully over 6 s (eased), the head still: the output is the
-    animation within 0.1 mm (measured 0.05 mm; over 3 s it is 0.2 mm)."""
+    animation within 0.1 mm (measured 0.05 mm; over 3 s it is 0.3 mm)."""
     from pipeline._animate import PhysicsLayer
 
     rig = layer_rig
