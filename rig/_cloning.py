@@ -386,7 +386,7 @@ def cylindrical_projection(V: np.ndarray, F: np.ndarray, P: np.ndarray, centre: 
     return triangle, out_bary, best_gap
 
 
-def surface_map(D: np.ndarray, F: np.ndarray, T: np.ndarray, T_normals: np.ndarray, allowed: np.ndarray,
+def surface_map(D: np.ndarray, F: np.ndarray, T: np.ndarray, T_normals: np.ndarray, allowed: list,
                 centre: np.ndarray, options: CloneOptions = CloneOptions()) -> SurfaceMap:
     """Dense correspondence of the target vertices ``T`` (n, 3) on the deformed source ``D``.
 
@@ -407,6 +407,8 @@ def surface_map(D: np.ndarray, F: np.ndarray, T: np.ndarray, T_normals: np.ndarr
     distance = np.full(n, np.inf)
     method = np.full(n, UNCOVERED, dtype=np.int8)
     for part_faces, rows in allowed:
+        if len(rows) == 0 or len(part_faces) == 0:
+            continue
         sub = F[part_faces]
         P = T[rows]
         near_tri, near_bary = closest_points(D, sub, P)
@@ -442,6 +444,8 @@ def _part_groups(source: Rig, target_faces: np.ndarray, target_face_part: np.nda
     groups = {}
     for k, name in enumerate(target_parts):
         s = source.part_names.index(name) if name in source.part_names else skin
+        if not (source.face_part == s).any():
+            s = skin
         groups.setdefault(s, []).append(np.flatnonzero(vertex_part == k))
     loose = np.flatnonzero(vertex_part < 0)
     if len(loose):
