@@ -390,6 +390,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     from pipeline._stages import Pipeline, Stage, StageError, named_error
     from render import FaceRenderer, Mp4Writer, RenderOptions, draw_landmarks, even_size, frame_camera
     from rig import Animation, primitive_vertices, write_glb
+    from threadpoolctl import threadpool_limits
     from tracking import FaceTracker, FaceTrackerOptions, VideoSource
 
     t_start = time.perf_counter()
@@ -603,7 +604,10 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     if progress is not None:
         progress.start([s.name for s in stages], total)
     try:
-        pipeline.run_sequential() if sequential else pipeline.run()
+        # OpenBLAS's threads spin-wait after every small matrix product (the fit, the
+        # energy), taking the cores the renderer and tracker need: one BLAS thread here.
+        with threadpool_limits(limits=1, user_api="blas"):
+            pipeline.run_sequential() if sequential else pipeline.run()
     except BaseException as exc:
         if track_out["fh"] is not None:  # the run failed: its track is not kept
             track_out["fh"].close()
