@@ -203,10 +203,6 @@ def load_character(spec: str | None, source, cache: _Cache, options=None):
     return rig
 
 
-def _skin(rig) -> np.ndarray:
-    return rig.vertices_of_part("skin" if "skin" in rig.part_names else rig.part_names[0])
-
-
 class PhysicsLayer:
     """The spring mesh under the character's skin and the seed's energy, frame by frame.
 
@@ -228,13 +224,13 @@ class PhysicsLayer:
         from rig import PhysicalRigging, SecondaryMotion
 
         self.rig = rig
-        self.skin = _skin(rig)
+        self.skin = rig.vertices_of_part(rig.skin_part)
         self.energy = PhysicalRigging(rig, beta)
         self.sim = None
         self.thickness = None
         self.left_out = 0
         if physics:
-            F = rig.faces[np.isin(rig.faces, self.skin).all(axis=1)]
+            F = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
             tries = (thickness,) if thickness is not None else self.THICKNESSES
             self.sim, self.thickness, self.left_out = self._build(rig, F, tries, density, stiffness, damping)
 
@@ -383,7 +379,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     import cv2
 
     from physrig._io import atomic_output, check_writable
-    from physrig._paths import cache_home
+    from physrig._paths import cache_home, face_model_dir
     from pipeline._assets import default_rig_path
     from pipeline._export import GLTF_TO_BLENDER, Pc2Writer, quaternion_xyzw
     from pipeline._solve import OnlineSolver, Performance, write_live_link_csv
@@ -421,8 +417,6 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     timings["setup_s"] = time.perf_counter() - clock
 
     # The track and the solve, from the cache when this video was seen with these settings.
-    from physrig._paths import face_model_dir
-
     models = (face_model_dir() / "manifest.json").read_text() if (face_model_dir() / "manifest.json").is_file() else ""
     tracker_options = FaceTrackerOptions(spin=False)
     track_key = _key("track", __version__, _hash_file(video), config.start, config.end,

@@ -166,6 +166,8 @@ class Pipeline:
                 except StopIteration:
                     stats.busy += time.perf_counter() - t
                     return
+                except Exception as exc:  # reported with the stage that raised it
+                    raise StageError(self.stages[k].name, exc) from None
                 stats.busy += time.perf_counter() - t
                 stats.items += 1
                 if k + 1 < len(self.stages):
@@ -175,15 +177,11 @@ class Pipeline:
             for stage in self.stages:
                 if stage.setup is not None:
                     stage.setup()
-            try:
-                timed(0, self.stages[0].work(None))
-                for k, stage in enumerate(self.stages):
-                    if stage.flush is not None:
-                        timed(k, stage.flush())
-                ok = True
-            except BaseException as exc:  # noqa: BLE001
-                name = next((s.name for s in self.stages), "")
-                raise StageError(name, exc) from None
+            timed(0, self.stages[0].work(None))
+            for k, stage in enumerate(self.stages):
+                if stage.flush is not None:
+                    timed(k, stage.flush())
+            ok = True
         finally:
             for stage in self.stages:
                 if stage.close is not None:

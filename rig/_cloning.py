@@ -440,7 +440,7 @@ def _part_groups(source: Rig, target_faces: np.ndarray, target_face_part: np.nda
     vertex_part = np.full(n_target, -1, dtype=np.int64)
     for k in range(len(target_parts)):
         vertex_part[np.unique(target_faces[target_face_part == k])] = k
-    skin = source.part_names.index("skin") if "skin" in source.part_names else 0
+    skin = source.part_names.index(source.skin_part)
     groups = {}
     for k, name in enumerate(target_parts):
         s = source.part_names.index(name) if name in source.part_names else skin
@@ -482,13 +482,12 @@ def _deformation_gradients(V: np.ndarray, F: np.ndarray, deltas: np.ndarray) -> 
     return np.stack([frame(V + d) @ inv for d in deltas])
 
 
-def _transfer_dt(source: Rig, target: Rig, D: np.ndarray, maps: np.ndarray, smap: SurfaceMap,
+def _transfer_dt(source: Rig, target: Rig, groups: list, D: np.ndarray, maps: np.ndarray, smap: SurfaceMap,
                  anchor: np.ndarray, options: CloneOptions) -> np.ndarray:
     """Deformation transfer with each target triangle's source gradient the mean of those
     at four points inside it (the centroid and towards each corner), each at its nearest
     point of the deformed source."""
     T, TF = target.neutral, target.faces
-    groups = _part_groups(source, TF, target.face_part, target.part_names, len(T))
     vertex_group = np.zeros(len(T), dtype=np.int64)
     for g, (_, rows) in enumerate(groups):
         vertex_group[rows] = g
@@ -551,14 +550,16 @@ def deformation_transfer(source: Rig, maps: np.ndarray, T: np.ndarray, TF: np.nd
 
 
 def carry_embedding(embedding: LandmarkEmbedding, source: Rig, warp, target_V: np.ndarray,
-                    target_F: np.ndarray, target_skin: np.ndarray) -> LandmarkEmbedding:
+                    target_F: np.ndarray, target_skin: np.ndarray) -> tuple[LandmarkEmbedding, np.ndarray]:
     """The source's landmark embedding on the target: each landmark's source point warped,
-    then snapped to the nearest point of the target's skin triangles (``target_skin``)."""
+    then snapped to the nearest point of the target's skin triangles (``target_skin``).
+    Also returns the warped points (L, 3), before snapping."""
     P = warp(embedding.points(source.neutral, source.faces))
     sub = target_F[target_skin]
     tri, bary = closest_points(target_V, sub, P)
-    return LandmarkEmbedding(target_skin[tri], bary, embedding.mask.copy(),
-                             None if embedding.contour is None else embedding.contour.copy())
+    carried = LandmarkEmbedding(target_skin[tri], bary, embedding.mask.copy(),
+                                None if embedding.contour is None else embedding.contour.copy())
+    return carried, P
 
 
 def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points: np.ndarray,
@@ -598,18 +599,16 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     maps = local_maps(source.neutral, D, source.faces, options.frames)
     deltas = motion_vector_transfer(source.deltas, maps, source.faces, smap)
     if options.method == "dt":
-        deltas = _transfer_dt(source, target, D, maps, smap, deltas, options)
+        deltas = _transfer_dt(source, target, groups, D, maps, smap, deltas, options)
     seconds["transfer"] = time.perf_counter() - clock
 
-    skin = target.part_names.index("skin") if "skin" in target.part_names else 0
-    target_skin = np.flatnonzero(target.face_part == skin)
+    target_skin = np.flatnonzero(target.face_part == target.part_names.index(target.skin_part))
     embedding = None
     residual = float("nan")
     if source.embedding is not None:
-        embedding = carry_embedding(source.embedding, source, warp, T, TF, target_skin)
-        P = warp(source.embedding.points(source.neutral, source.faces))[source.embedding.mask]
-        Q = embedding.points(T, TF)[source.embedding.mask]
-        residual = float(np.sqrt(np.mean(np.sum((P - Q) ** 2, axis=1))))
+        embedding, P = carry_embedding(source.embedding, source, warp, T, TF, target_skin)
+        mask = source.embedding.mask
+        residual = float(np.sqrt(np.mean(np.sum((P[mask] - embedding.points(T, TF)[mask]) ** 2, axis=1))))
     rig = Rig(T, deltas, list(source.names), TF, target.face_part, list(target.part_names), embedding)
     return CloneResult(rig, smap, D, affine, residual, seconds)
 

@@ -145,6 +145,11 @@ class Rig:
             raise ValueError(f"expected {len(self.names)} weights, found {a.shape[-1]}")
         return self.neutral + np.tensordot(a, self.deltas, axes=([-1], [0]))
 
+    @property
+    def skin_part(self) -> str:
+        """The deforming face surface's part: ``"skin"``, or the first part of a rig without one."""
+        return "skin" if "skin" in self.part_names else self.part_names[0]
+
     def vertices_of_part(self, part: str) -> np.ndarray:
         """Sorted indices of the vertices used by the triangles of ``part``."""
         k = self.part_names.index(part)
