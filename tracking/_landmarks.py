@@ -53,13 +53,13 @@ class LandmarkModel:
     def __init__(self, model: Path, threads: int | None = None, spin: bool = True):
         self._session = session(model, threads, spin)
         self._input = self._session.get_inputs()[0].name
+        self._x = np.empty((1, INPUT, INPUT, 3), np.float32)  # reused: no allocation per frame
 
     def run(self, frame: np.ndarray, roi: Roi) -> LandmarkResult:
         """Landmarks in ``roi`` of ``frame`` (H, W, 3) uint8 RGB."""
         tensor, M = crop(frame, roi, INPUT, INPUT)
-        x = tensor.astype(np.float32)[None]
-        x *= 1.0 / 255.0
-        landmarks, presence, _ = self._session.run(None, {self._input: x})
+        np.multiply(tensor, np.float32(1.0 / 255.0), out=self._x[0])
+        landmarks, presence, _ = self._session.run(None, {self._input: self._x})
         pts = landmarks.reshape(N_LANDMARKS, 3).astype(np.float64)
         score = 1.0 / (1.0 + np.exp(-float(presence.ravel()[0])))
         inv = invert_affine(M)

@@ -11,13 +11,13 @@ from physrig import AssetError
 
 
 def session(path: Path, threads: int | None = None, spin: bool = True) -> ort.InferenceSession:
-    """An inference session for ``path``: extended graph optimizations, sequential
-    execution, ``threads`` intra-op threads (default: the machine's cores, at most 4).
+    """An inference session for ``path``: all graph optimizations, sequential execution,
+    ``threads`` intra-op threads (default: the machine's cores, at most 4).
 
-    Not ``ORT_ENABLE_ALL``: its NCHWc layout pass blocks the convolutions but not the
-    element-wise ops of the PReLUs (``Relu + alpha * Min``) between them, and the 2x69
-    reorders it inserts cost more than it gains (landmark model, 2 cores: 8.4 ms with
-    EXTENDED against 9.5 ms with ALL).
+    ``ORT_ENABLE_ALL`` includes the NCHWc layout pass, which blocks the convolutions for
+    the CPU's vector width; the converter writes PReLUs and channel pads as convolutions so
+    that the whole network stays blocked (landmark model, 2 cores: 3.3 ms, against 7.2 ms
+    with element-wise PReLUs and EXTENDED).
 
     ``spin=False`` stops idle intra-op threads from spin-waiting between runs: right when
     other stages (rendering, encoding) share the cores, as in ``physrig animate``.
@@ -25,7 +25,7 @@ def session(path: Path, threads: int | None = None, spin: bool = True) -> ort.In
     if not Path(path).is_file():
         raise AssetError(f"model {path} is missing; run `physrig assets` to build it")
     opts = ort.SessionOptions()
-    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     opts.intra_op_num_threads = threads or min(4, os.cpu_count() or 1)
     opts.inter_op_num_threads = 1

@@ -4,9 +4,17 @@ TFLite graphs are NHWC; ONNX convolutions are NCHW. Every 4-D tensor is carried 
 NCHW inside the ONNX graph (one Transpose after each 4-D input, one before each 4-D
 output or RESHAPE, whose meaning depends on the element order), so convolutions,
 pooling and element-wise ops need no transposes in between. DEQUANTIZE of float16
-constants is folded into float32 initializers. PRELU is emitted as
-``Relu(x) + alpha * Min(x, 0)``, which onnxruntime runs about 1.7x faster than its
-per-channel PRelu on these models (DESIGN.md).
+constants is folded into float32 initializers.
+
+PRELU with a per-channel alpha on an NCHW tensor is emitted as two depthwise 1x1
+convolutions, ``x + Conv(Relu(Conv(x, -1)), 1 - alpha)`` (= ``x + (alpha - 1) * Min(x, 0)``):
+onnxruntime fuses the Relu and the Add into the convolutions and, with ORT_ENABLE_ALL,
+keeps the whole network in its blocked NCHWc layout. The element-wise form DESIGN.md
+names, ``Relu(x) + alpha * Min(x, 0)`` (about 1.7x faster than ORT's PRelu), breaks that
+layout at every PReLU: 2x69 reorders, and the landmark model took 7.2 ms against 4.6 ms
+(2 cores). Other PReLUs take the element-wise form, one op shorter. For the same reason a
+PAD that only adds zero channels (the residual blocks' widening) is a 1x1 convolution by an
+identity embedding: 3.3 ms, no reorder left inside the network.
 """
 
 from __future__ import annotations
@@ -218,12 +226,20 @@ class _Converter:
             raise ModelConversionError(f"{self.source}: PRELU with a non-constant alpha is not supported")
         if x in self.nchw:
             a = self.as_nchw_const(a)
-        relu = self.node("Relu", [self.name(x)])
-        if "zero" not in self.inits:
-            self.add_init("zero", np.zeros((), np.float32))
-        neg = self.node("Min", [self.name(x), "zero"])
-        scaled = self.node("Mul", [neg, self.add_init(self.fresh("alpha"), a.astype(np.float32))])
-        self.names[out] = self.node("Add", [relu, scaled])
+        channels = self.shape(x)[-1] if self.shape(x) else 0
+        if x in self.nchw and a.size == channels:  # x + (1 - alpha) * Relu(-x) by 1x1 depthwise convolutions
+            depthwise = {"group": channels, "kernel_shape": [1, 1]}
+            minus_one = self.add_init(self.fresh("minus_one"), -np.ones((channels, 1, 1, 1), np.float32))
+            one_minus_alpha = self.add_init(self.fresh("one_minus_alpha"),
+                                            (1 - a.astype(np.float32)).reshape(channels, 1, 1, 1))
+            neg = self.node("Relu", [self.node("Conv", [self.name(x), minus_one], **depthwise)])
+            scaled = self.node("Conv", [neg, one_minus_alpha], **depthwise)
+        else:  # x + (alpha - 1) * Min(x, 0)
+            if "zero" not in self.inits:
+                self.add_init("zero", np.zeros((), np.float32))
+            neg = self.node("Min", [self.name(x), "zero"])
+            scaled = self.node("Mul", [neg, self.add_init(self.fresh("alpha_m1"), a.astype(np.float32) - 1)])
+        self.names[out] = self.node("Add", [self.name(x), scaled])
         if x in self.nchw:
             self.nchw.add(out)
 
@@ -272,6 +288,16 @@ class _Converter:
     def op_pad(self, op):
         (x, p), out = self._io(op)
         pads = self.constant(p).astype(np.int64)  # (rank, 2): before, after per NHWC axis
+        if x in self.nchw and len(pads) == 4 and not pads[:3].any():
+            # Zero channels added: a 1x1 convolution by an identity embedding, which stays
+            # in onnxruntime's blocked layout where a Pad would leave it.
+            C = self.shape(x)[3]
+            eye = np.zeros((C + pads[3].sum(), C, 1, 1), np.float32)
+            eye[pads[3, 0] + np.arange(C), np.arange(C)] = 1.0
+            self.names[out] = self.node("Conv", [self.name(x), self.add_init(self.fresh("channel_pad"), eye)],
+                                        kernel_shape=[1, 1])
+            self.nchw.add(out)
+            return
         if x in self.nchw:
             pads = pads[_NHWC_TO_NCHW]
         onnx_pads = np.concatenate([pads[:, 0], pads[:, 1]])

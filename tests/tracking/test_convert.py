@@ -64,11 +64,19 @@ def test_landmarks_on_a_face_are_confident(model_dir):
     assert (pts > 0).all() and (pts < 256).all()
 
 
-def test_prelu_is_emitted_as_relu_plus_scaled_min(model_dir):
+def test_prelus_and_channel_pads_are_convolutions(model_dir):
+    # The network stays in onnxruntime's blocked layout: each of the 69 PReLUs is two 1x1
+    # depthwise convolutions (x + (1 - alpha) * Relu(-x)), each channel-widening PAD a 1x1
+    # convolution. Their values are checked against the interpreter above, over alphas
+    # from -5.4 to 19.8.
     model = onnx.load(str(model_dir / "face_landmarks_detector.onnx"))
     ops = [n.op_type for n in model.graph.node]
-    assert "PRelu" not in ops
-    assert ops.count("Min") == 69  # one per PRELU of the TFLite graph
+    assert not {"PRelu", "Min", "Pad"} & set(ops)
+    depthwise_1x1 = [n for n in model.graph.node if n.op_type == "Conv"
+                     and {a.name: a for a in n.attribute}["kernel_shape"].ints == [1, 1]
+                     and {a.name: a for a in n.attribute}.get("group", onnx.AttributeProto(i=1)).i > 1]
+    assert len(depthwise_1x1) == 2 * 69
+    assert ops.count("Relu") == 69
 
 
 def test_unsupported_operator_is_named(model_dir):
