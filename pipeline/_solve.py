@@ -65,26 +65,38 @@ def intrinsics(focal: float, width: int, height: int) -> np.ndarray:
     return np.array([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1.0]])
 
 
-def _fit_frames(rig, K, landmarks, frames, offsets=None, options=None):
-    from rig import FitOptions, SubspaceFitter
-
-    fitter = SubspaceFitter(rig, K, options or FitOptions(), offsets)
-    total = 0.0
-    for k in frames:
-        fitter.reset()
-        total += fitter.fit(landmarks[k]).residual ** 2
-    return total
-
-
 def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, height: int) -> float:
     """The focal length (pixels) whose fits of ``frames`` leave the least reprojection error:
-    a scan over vertical fields of view of 15-90 degrees, then golden-section refinement."""
-    sample = frames[np.linspace(0, len(frames) - 1, min(10, len(frames))).astype(int)]
+    a scan over vertical fields of view of 15-90 degrees, then golden-section refinement
+    of log f to about 1%.
+
+    Six frames are fitted at each focal length. Only the first scan point fits them from
+    EPnP; every later evaluation starts each frame from its fit at the nearest focal
+    length already tried, the translation scaled by the focal ratio (a longer lens sees
+    the same picture from proportionally farther), and takes three Gauss-Newton steps.
+    """
+    from rig import FitOptions, FrameFit, SubspaceFitter
+
+    sample = frames[np.linspace(0, len(frames) - 1, min(6, len(frames))).astype(int)]
+    options = FitOptions(temporal=0.0)
+    tried: dict[float, list] = {}  # log f -> the sample's fits
 
     def cost(log_f):
-        return _fit_frames(rig, intrinsics(math.exp(log_f), width, height), landmarks, sample)
+        fitter = SubspaceFitter(rig, intrinsics(math.exp(log_f), width, height), options)
+        near = min(tried, key=lambda v: abs(v - log_f)) if tried else None
+        fits = []
+        for j, k in enumerate(sample):
+            if near is None:
+                fitter.reset()
+                fits.append(fitter.fit(landmarks[k]))
+            else:
+                s = tried[near][j]
+                start = FrameFit(s.weights, s.R, s.t * math.exp(log_f - near), s.residual)
+                fits.append(fitter.fit(landmarks[k], start=start, steps=3))
+        tried[log_f] = fits
+        return sum(f.residual ** 2 for f in fits)
 
-    fovs = np.radians(np.linspace(15, 90, 16))
+    fovs = np.radians(np.linspace(15, 90, 9))
     logs = np.log(0.5 * height / np.tan(fovs / 2))
     costs = [cost(v) for v in logs]
     i = int(np.argmin(costs))
@@ -92,7 +104,7 @@ def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, h
     g = (math.sqrt(5) - 1) / 2
     c, d = b - g * (b - a), a + g * (b - a)
     fc, fd = cost(c), cost(d)
-    for _ in range(10):
+    while b - a > 0.01:
         if fc < fd:
             b, d, fd = d, c, fc
             c = b - g * (b - a)

@@ -209,8 +209,12 @@ class SubspaceFitter:
             raise ValueError("the head pose could not be found from these landmarks")
         return _rotation(rvec), tvec.ravel()
 
-    def fit(self, landmarks: np.ndarray) -> FrameFit:
+    def fit(self, landmarks: np.ndarray, start: FrameFit | None = None, steps: int | None = None) -> FrameFit:
         """Fit one frame's landmarks (L, 2) pixels; NaN rows are ignored.
+
+        ``start``: begin from this pose and these weights instead of the previous frame's
+        (or EPnP's), with no temporal prior; ``steps`` Gauss-Newton steps (default: the
+        options' ``first_iterations``, or ``iterations`` after a fitted frame).
 
         Raises
         ------
@@ -224,13 +228,17 @@ class SubspaceFitter:
         opts = self.options
         prev = self._prev
         K_w = self.n_weights
-        if prev is None:
+        if start is not None:
+            prev = None
+            a, R, t = np.clip(start.weights, 0.0, 1.0), start.R, np.asarray(start.t, dtype=np.float64)
+            steps = opts.first_iterations if steps is None else steps
+        elif prev is None:
             a = np.zeros(K_w)
             R, t = self.initial_pose(l, sel)
-            steps = opts.first_iterations
+            steps = opts.first_iterations if steps is None else steps
         else:
             a, R, t = prev.weights.copy(), prev.R, prev.t
-            steps = opts.iterations
+            steps = opts.iterations if steps is None else steps
         fx, fy = self.K[0, 0], self.K[1, 1]
         key = sel.tobytes()
         if getattr(self, "_sel_key", None) != key:  # the usable landmarks rarely change

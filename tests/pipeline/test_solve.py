@@ -118,3 +118,20 @@ def test_solve_cli_bad_input(physrig, tmp_path, chain):
     assert_clean_failure(physrig("solve", d / "track.npz", "--neutral", "5:1", "-o", tmp_path / "p.npz"),
                          r"--neutral.*START < END")
     assert not (tmp_path / "p.npz").exists()
+
+
+def test_focal_length_is_estimated_from_the_landmarks(chain, rig):
+    # The synthetic camera's focal length is known exactly. From its true landmarks (with
+    # 0.5 px of noise) the estimate is within 3%. From the tracker's it is weak (the known
+    # limit: -18% on this clip's first 2 s, -7%..+22% on others, as before the search was
+    # sped up); the bound only guards against worse.
+    from pipeline._solve import estimate_focal
+
+    d, truth = chain
+    f_true = float(truth["K"][0, 0])
+    w, h = (int(v) for v in truth["frame_size"])
+    frames = np.arange(60)
+    noisy = truth["landmarks"] + np.random.default_rng(0).normal(0.0, 0.5, truth["landmarks"].shape)
+    assert abs(estimate_focal(rig, noisy, frames, w, h) / f_true - 1) <= 0.03
+    tracked = load_track(d / "track.npz").landmarks.astype(np.float64)
+    assert abs(estimate_focal(rig, tracked, frames, w, h) / f_true - 1) <= 0.25
