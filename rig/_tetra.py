@@ -74,8 +74,14 @@ class TetMesh:
 
 def tet_volumes(X: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Signed volumes ``det(b - a, c - a, d - a) / 6`` of tetrahedra ``(a, b, c, d)``, (M,) float64."""
-    a = X[T[:, 0]]
-    return np.einsum("ij,ij->i", np.cross(X[T[:, 1]] - a, X[T[:, 2]] - a), X[T[:, 3]] - a) / 6.0
+    # Coordinate by coordinate on contiguous columns: several times faster than gathering
+    # rows for np.cross (it runs twice a simulated frame on ~26,000 tetrahedra).
+    x, y, z = np.ascontiguousarray(np.asarray(X, dtype=np.float64).T)
+    a, b, c, d = T.T
+    bx, by, bz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
+    cx, cy, cz = x[c] - x[a], y[c] - y[a], z[c] - z[a]
+    dx, dy, dz = x[d] - x[a], y[d] - y[a], z[d] - z[a]
+    return ((by * cz - bz * cy) * dx + (bz * cx - bx * cz) * dy + (bx * cy - by * cx) * dz) / 6.0
 
 
 def tet_edges(T: np.ndarray) -> np.ndarray:
