@@ -5,8 +5,6 @@ from tracking._detector import Detection, FaceDetector, ssd_anchors, weighted_nm
 from tracking._filter import OneEuroFilter, OneEuroParams
 from tracking._geometry import Roi
 from tracking._landmarks import LandmarkModel, LandmarkResult
-from tracking._tflite_onnx import SUPPORTED as SUPPORTED_TFLITE_OPS
-from tracking._tflite_onnx import convert_tflite, convert_tflite_file
 from tracking._track import Track, load_track, save_track, track_video
 from tracking._tracker import FaceTracker, FaceTrackerOptions, FaceTrackerResult
 from tracking._video import Frame, VideoSource
@@ -35,3 +33,16 @@ __all__ = [
     "track_video",
     "weighted_nms",
 ]
+
+#: The converter, imported on first use: it needs ``onnx`` (0.65 s to import, most of it
+#: ml_dtypes), which nothing else at run time does.
+_CONVERTER = {"SUPPORTED_TFLITE_OPS": "SUPPORTED", "convert_tflite": "convert_tflite",
+              "convert_tflite_file": "convert_tflite_file"}
+
+
+def __getattr__(name):
+    if name in _CONVERTER:
+        from tracking import _tflite_onnx
+
+        return getattr(_tflite_onnx, _CONVERTER[name])
+    raise AttributeError(f"module 'tracking' has no attribute {name!r}")
