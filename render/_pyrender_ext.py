@@ -1,4 +1,4 @@
-"""pyrender, with the two fixes physrig needs and in-place vertex updates.
+"""pyrender, with the fixes physrig needs, cheaper shading and in-place vertex updates.
 
 Imported only through :func:`render._gl.load`, after the OpenGL platform is chosen.
 
@@ -10,7 +10,10 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
 2. Anti-aliasing as a choice. pyrender always renders offscreen (EGL) into a 4× MSAA
    framebuffer (about 48 ms against 28 ms for 640×480 on llvmpipe); the sample count
    here is a parameter, 0 meaning none.
-3. :func:`update_vertices` rewrites a primitive's vertex buffer with ``glBufferSubData``:
+3. Cheaper shading, as a choice: ``render/shaders/mesh.frag`` (Lambert + normalized
+   Blinn-Phong) in place of pyrender's metallic-roughness shader of the same name, about
+   half the time of a face frame on llvmpipe.
+4. :func:`update_vertices` rewrites a primitive's vertex buffer with ``glBufferSubData``:
    pyrender uploads buffers once, so assigning ``primitive.positions`` later has no
    effect on what is drawn.
 """
@@ -18,27 +21,45 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
 from __future__ import annotations
 
 import ctypes
+import os
+from pathlib import Path
 
 import numpy as np
 import pyrender
 from OpenGL import GL
-from pyrender.shader_program import ShaderProgramCache
+from pyrender.shader_program import ShaderProgram, ShaderProgramCache
 
 __all__ = ["pyrender", "OffscreenRenderer", "update_vertices", "vertex_layout"]
 
 
-class _StableProgramCache(ShaderProgramCache):
-    """A program cache for a renderer that owns one OpenGL context."""
+#: physrig's own shaders, used in place of pyrender's of the same name (render/shaders).
+SHADERS = Path(__file__).with_name("shaders")
 
-    def __init__(self, shader_dir=None):
+
+class _StableProgramCache(ShaderProgramCache):
+    """A program cache for a renderer that owns one OpenGL context; with ``fast_shading``,
+    a shader file that physrig ships (``mesh.frag``: cheaper shading) replaces pyrender's."""
+
+    def __init__(self, shader_dir=None, fast_shading: bool = False):
         super().__init__(shader_dir)
         self._by_source: dict = {}
+        self._ours = SHADERS if fast_shading else None
+
+    def _file(self, name):
+        if name is None:
+            return None
+        if self._ours is not None and (self._ours / name).is_file():
+            return str(self._ours / name)
+        return os.path.join(self.shader_dir, name)
 
     def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
         key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
         program = self._by_source.get(key)
         if program is None:
-            program = super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+            files = [self._file(f) for f in (vertex_shader, fragment_shader, geometry_shader)]
+            program = ShaderProgram(vertex_shader=files[0], fragment_shader=files[1], geometry_shader=files[2],
+                                    defines=defines or {})
+            self._program_cache[key] = program  # deleted by clear()
             self._by_source[key] = program
         return program
 
@@ -48,9 +69,9 @@ class _StableProgramCache(ShaderProgramCache):
 
 
 class _Renderer(pyrender.Renderer):
-    def __init__(self, viewport_width, viewport_height, point_size=1.0, samples=4):
+    def __init__(self, viewport_width, viewport_height, point_size=1.0, samples=4, fast_shading=False):
         super().__init__(viewport_width, viewport_height, point_size)
-        self._program_cache = _StableProgramCache()
+        self._program_cache = _StableProgramCache(fast_shading=fast_shading)
         self._samples = int(samples)
 
     #: Set by the owner: read back only the colour (skips the depth readback and its linearization).
@@ -80,19 +101,22 @@ class _Renderer(pyrender.Renderer):
 
 
 class OffscreenRenderer(pyrender.OffscreenRenderer):
-    """pyrender's offscreen renderer with a stable shader cache and a chosen MSAA sample count.
+    """pyrender's offscreen renderer with a stable shader cache, a chosen MSAA sample count
+    and, with ``fast_shading``, physrig's cheaper surface shader.
 
     ``samples`` applies where pyrender renders into a framebuffer (EGL); OSMesa draws
     into its own buffer, without multisampling.
     """
 
-    def __init__(self, viewport_width, viewport_height, samples=0):
+    def __init__(self, viewport_width, viewport_height, samples=0, fast_shading=False):
         self._samples = int(samples)
+        self._fast_shading = bool(fast_shading)
         super().__init__(viewport_width, viewport_height)
 
     def _create(self):
         super()._create()
-        self._renderer = _Renderer(self.viewport_width, self.viewport_height, samples=self._samples)
+        self._renderer = _Renderer(self.viewport_width, self.viewport_height, samples=self._samples,
+                                   fast_shading=self._fast_shading)
         if hasattr(self._platform, "_egl_display"):
             _share_egl_display(self._platform)
 

@@ -25,6 +25,11 @@ class RenderOptions:
         Frame size in pixels.
     samples : int
         MSAA samples (EGL only; 0 = no anti-aliasing, the fastest).
+    shading : {"pbr", "fast"}
+        "pbr": pyrender's metallic-roughness shader (the look the synthetic videos, the
+        landmark embedding and the clone's correspondences are made with); "fast":
+        physrig's Lambert + Blinn-Phong approximation of it, about half the time of a face
+        frame on llvmpipe (``physrig animate``'s render).
     yfov_deg : float
         Vertical field of view of the camera, degrees.
     margin : float
@@ -36,6 +41,7 @@ class RenderOptions:
     width: int = 640
     height: int = 480
     samples: int = 0
+    shading: str = "pbr"
     yfov_deg: float = 25.0
     margin: float = 1.25
     background: tuple[float, float, float] = (0.16, 0.17, 0.20)
@@ -45,6 +51,8 @@ class RenderOptions:
             raise ValueError(f"frame size must be between 16 and 8192 pixels a side, found {self.width}x{self.height}")
         if self.samples not in (0, 2, 4, 8):
             raise ValueError(f"samples must be 0, 2, 4 or 8, found {self.samples}")
+        if self.shading not in ("pbr", "fast"):
+            raise ValueError(f"shading must be 'pbr' or 'fast', found {self.shading!r}")
 
 
 @dataclass(frozen=True)
@@ -235,7 +243,8 @@ class FaceRenderer:
         for direction, intensity in (((0.6, 0.5, 1.0), 3.2), ((-0.8, 0.1, 0.8), 1.3), ((0.0, 0.6, -1.0), 2.0)):
             self._scene.add(pr.DirectionalLight(color=np.ones(3), intensity=intensity), pose=_look_from(np.asarray(direction, float), target))
         try:
-            self._renderer = ext.OffscreenRenderer(options.width, options.height, samples=options.samples)
+            self._renderer = ext.OffscreenRenderer(options.width, options.height, samples=options.samples,
+                                                  fast_shading=options.shading == "fast")
             inner = getattr(self._renderer, "_renderer", None)
             if inner is not None and not depth:
                 inner.color_only = True

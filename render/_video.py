@@ -37,9 +37,15 @@ class Mp4Writer:
         (edge replicated), since yuv420p needs even sizes.
     crf : int
         x264 constant rate factor (lower is better quality; 18 is visually lossless).
+    preset : str
+        x264 speed preset.
+    threads : int
+        Encoder threads; 0 lets x264 choose (frame threads on every core). One costs the
+        least CPU time per frame, right where other work fills the cores.
     """
 
-    def __init__(self, path: str | Path, fps: float, width: int, height: int, crf: int = 18, preset: str = "veryfast"):
+    def __init__(self, path: str | Path, fps: float, width: int, height: int, crf: int = 18, preset: str = "veryfast",
+                 threads: int = 0):
         if not fps > 0:
             raise ValueError(f"fps must be positive, found {fps}")
         self.path = Path(path)
@@ -57,6 +63,8 @@ class Mp4Writer:
         self._stream.width, self._stream.height = w, h
         self._stream.pix_fmt = "yuv420p"
         self._stream.options = {"crf": str(crf), "preset": preset}
+        if threads:
+            self._stream.codec_context.thread_count = int(threads)
         self._pad = (h - self.size[1], w - self.size[0])
 
     def write(self, rgb: np.ndarray) -> None:

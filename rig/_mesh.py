@@ -79,8 +79,8 @@ def face_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def vertex_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smooth vertex normals: the area-weighted sum of the incident face normals.
 
-    Vectorized (one ``np.add.at`` per triangle corner), so it is cheap enough to run
-    on every rendered frame of a deforming mesh.
+    Vectorized (one ``np.bincount`` per coordinate over all triangle corners), so it is
+    cheap enough to run on every rendered frame of a deforming mesh.
 
     Parameters
     ----------
@@ -96,9 +96,8 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """
     # The unnormalized cross product is twice the area times the normal: area weighting.
     cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    acc = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(acc, F[:, k], cross)
+    corners = F.ravel()
+    acc = np.stack([np.bincount(corners, weights=np.repeat(cross[:, d], 3), minlength=len(V)) for d in range(3)], axis=1)
     length = np.linalg.norm(acc, axis=1)
     valid = length > 0
     N = np.zeros_like(acc)

@@ -88,6 +88,19 @@ def main() -> None:
                 fx, fy = uv[band[np.argmax(V[band, 2])]].astype(int)
                 entry["eye_luminance"] = eyes
                 entry["skin_luminance"] = float(lum[fy - 1:fy + 2, fx - 1:fx + 2].mean())
+                # The same frame with the fast shading: the same pixels covered, a similar
+                # picture (eyes, forehead, the face's mean luminance).
+                with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names,
+                                  RenderOptions(w, h, shading="fast"), cam) as fast_r:
+                    fast = fast_r.render(V, pose)
+                flum = fast.color.astype(float) @ [0.299, 0.587, 0.114]
+                out["fast_shading"] = {
+                    "coverage_agreement": float(((fast.depth > 0) == gl_mask).mean()),
+                    "face_luminance": [float(lum[gl_mask].mean()), float(flum[gl_mask].mean())],
+                    "eye_luminance": [float(flum[uv[pupil][1].astype(int) - 1:uv[pupil][1].astype(int) + 2,
+                                                 uv[pupil][0].astype(int) - 1:uv[pupil][0].astype(int) + 2].mean())],
+                    "skin_luminance": float(flum[fy - 1:fy + 2, fx - 1:fx + 2].mean()),
+                }
             out[name] = entry
     # Anti-aliasing: pixels drawn with background depth but not background colour are
     # partial coverage, which only multisampling produces.

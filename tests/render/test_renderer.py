@@ -49,6 +49,16 @@ def test_eyes_are_darker_than_skin(probe):
         assert eye < 0.5 * m["skin_luminance"]
 
 
+def test_fast_shading_draws_the_same_face(probe):
+    # physrig's cheaper shader (animate's render) covers exactly the same pixels, keeps the
+    # eyes dark against the skin, and the face's mean luminance within 10% of the PBR one.
+    m = probe["fast_shading"]
+    assert m["coverage_agreement"] == 1.0
+    pbr, fast = m["face_luminance"]
+    assert abs(fast - pbr) <= 0.10 * pbr
+    assert m["eye_luminance"][0] < 0.5 * m["skin_luminance"]
+
+
 @pytest.mark.slow
 def test_memory_stays_flat_over_300_frames(probe):
     # Without a stable shader-cache key, OSMesa leaked ~3.4-15 MB a frame.
