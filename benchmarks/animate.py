@@ -1,70 +1,85 @@
-"""``physrig animate``'s speed: each stage's ms per frame, how much they overlap, and the
-real-time factor — the concurrent pipeline against the same stages run one after the
-other in one thread (the sum), on the same clip, in one run.
+"""``physrig animate``'s speed as a user meets it: the whole command (a fresh process, its
+imports and set-up included) on a synthetic 640x480, 30 fps clip, with physics and the
+side-by-side layout on, in its concurrent form against the same stages run one after the
+other in one thread (``--sequential``, the sum), in one run.
 
-    .venv/bin/python benchmarks/animate.py [--seconds 4] [--runs 3]
+    .venv/bin/python benchmarks/animate.py [--seconds 4 10] [--runs 3]
 
-The clip is a synthetic 640x480, 30 fps performance (physrig synth); physics and the
-side-by-side layout are on. Each run starts with an empty stage cache (so it tracks), and
-runs alternate between the two modes. Prints medians over the runs: per stage, its busy
-ms per frame (in the concurrent mode a stage's busy time includes waiting for a core the
-others hold), the overlap (busy seconds of all stages / wall seconds; 1 is sequential,
-2 fills two cores), wall time and the real-time factor (clip seconds / wall seconds,
-set-up included), and the cores.
+Each run starts with the track and solve caches emptied (so it tracks and fits), and the
+two modes alternate. Prints medians over the runs for each clip length: per stage, its
+busy ms per frame (in the concurrent mode the render and encode stages run in their own
+process; a stage's busy time includes waiting for a core or the GIL), the overlap (busy
+seconds of all stages / seconds the stages ran; 1 is sequential, 2 fills two cores), the
+command's wall time and real-time factor (clip seconds / wall seconds), and the cores.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def run_command(clip: Path, out: Path, sequential: bool) -> tuple[float, dict]:
+    from physrig._paths import cache_home
+
+    cache = cache_home() / "animate"
+    for entry in list(cache.glob("track-*")) + list(cache.glob("solve-*")):
+        entry.unlink()
+    cmd = [sys.executable, "-m", "pipeline", "animate", str(clip), "-o", str(out)] + (["--sequential"] if sequential else [])
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"physrig animate failed: {proc.stderr.strip()}")
+    return wall, json.loads(out.with_suffix(".report.json").read_text())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--seconds", type=float, nargs="+", default=[4.0, 10.0], help="clip lengths")
     ap.add_argument("--runs", type=int, default=3)
     args = ap.parse_args()
-    from physrig._paths import cache_home
-    from pipeline._animate import AnimateConfig, run_animate
     from pipeline._synth import SynthConfig, run_synth
 
     work = Path(tempfile.mkdtemp())
-    clip = run_synth(SynthConfig(output=work / "clip", seconds=args.seconds, neutral_seconds=1.0, seed=5)) / "video.mp4"
-    cache = cache_home() / "animate"
-    results = {"sequential": [], "concurrent": []}
-    for run in range(args.runs):
+    print(f"{os.cpu_count()} cores; 640x480 at 30 fps, physics and side-by-side on; medians of {args.runs} runs")
+    for seconds in args.seconds:
+        clip = run_synth(SynthConfig(output=work / f"clip{seconds:g}", seconds=seconds, neutral_seconds=1.0, seed=5))
+        results = {"sequential": [], "concurrent": []}
+        for run in range(args.runs):
+            for mode in ("sequential", "concurrent"):
+                wall, report = run_command(clip / "video.mp4", work / f"{mode}.mp4", mode == "sequential")
+                results[mode].append((wall, report))
+                print(f"  {seconds:g} s clip, run {run + 1} {mode:10s}: wall {wall:.2f} s, "
+                      f"real-time factor {report['duration_s'] / wall:.2f}", flush=True)
+        stages = list(results["sequential"][0][1]["stages"])
+        print(f"\n{seconds:g} s clip ({results['sequential'][0][1]['frames']} frames)")
+        print(f"{'stage':10s} {'sequential':>12s} {'concurrent':>12s}   (busy ms per frame)")
+        for name in stages:
+            s = statistics.median(r["stages"][name]["ms_per_frame"] for _, r in results["sequential"])
+            c = statistics.median(r["stages"][name]["ms_per_frame"] for _, r in results["concurrent"])
+            print(f"{name:10s} {s:12.1f} {c:12.1f}")
         for mode in ("sequential", "concurrent"):
-            for entry in cache.glob("track-*"):
-                entry.unlink()
-            for entry in cache.glob("solve-*"):
-                entry.unlink()
-            report = run_animate(AnimateConfig(video=clip, output=work / f"{mode}.mp4"), sequential=mode == "sequential")
-            results[mode].append(report)
-            print(f"run {run + 1} {mode:10s}: wall {report['wall_s']:.2f} s, real-time factor {report['realtime_factor']:.2f}",
-                  flush=True)
-    stages = list(results["sequential"][0]["stages"])
-    print(f"\n{os.cpu_count()} cores; {args.seconds:.1f} s clip, 640x480 at 30 fps; medians of {args.runs} runs")
-    print(f"{'stage':10s} {'sequential':>12s} {'concurrent':>12s}   (busy ms per frame)")
-    for name in stages:
-        s = statistics.median(r["stages"][name]["ms_per_frame"] for r in results["sequential"])
-        c = statistics.median(r["stages"][name]["ms_per_frame"] for r in results["concurrent"])
-        print(f"{name:10s} {s:12.1f} {c:12.1f}")
-    for mode in ("sequential", "concurrent"):
-        rs = results[mode]
-        print(f"{mode:10s}: overlap {statistics.median(r['overlap'] for r in rs):.2f}, "
-              f"pipeline {1000 * statistics.median(r['pipeline_s'] / r['frames'] for r in rs):.1f} ms/frame, "
-              f"wall {statistics.median(r['wall_s'] for r in rs):.2f} s, "
-              f"real-time factor {statistics.median(r['realtime_factor'] for r in rs):.2f}")
-    seq = statistics.median(r["wall_s"] for r in results["sequential"])
-    con = statistics.median(r["wall_s"] for r in results["concurrent"])
-    print(f"concurrent / sequential wall time: {con / seq:.2f}")
+            rs = results[mode]
+            print(f"{mode:10s}: overlap {statistics.median(r['overlap'] for _, r in rs):.2f}, "
+                  f"stages {1000 * statistics.median(r['pipeline_s'] / r['frames'] for _, r in rs):.1f} ms/frame, "
+                  f"command wall {statistics.median(w for w, _ in rs):.2f} s "
+                  f"(outside the stages: set-up, exports {statistics.median(r['wall_s'] - r['pipeline_s'] for _, r in rs):.2f} s), "
+                  f"real-time factor {statistics.median(r['duration_s'] / w for w, r in rs):.2f}")
+        seq = statistics.median(w for w, _ in results["sequential"])
+        con = statistics.median(w for w, _ in results["concurrent"])
+        print(f"concurrent / sequential wall time: {con / seq:.2f}\n", flush=True)
     shutil.rmtree(work, ignore_errors=True)
 
 

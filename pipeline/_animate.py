@@ -1,7 +1,9 @@
 """``physrig animate``: video in, a physically enriched animated face out.
 
-Stages, each a thread (``pipeline._stages``): decode → track → solve → simulate (spring
-mesh and the seed's energy) → render (and the side-by-side composite) → encode (MP4, PC2).
+Stages (``pipeline._stages``): decode → track → solve → simulate (spring mesh and the
+seed's energy) → render (and the side-by-side composite) → encode (MP4, PC2). Decode and
+track each have a thread, solve and simulate share one; render and encode run in a
+process of their own (``pipeline._present``), out of this one's GIL.
 The fit always uses the default human head (the performer is human); its 52 weights
 drive the character, cloned from the head when it has no ARKit shapes of its own.
 
@@ -19,6 +21,7 @@ import hashlib
 import json
 import math
 import os
+import resource
 import shutil
 import time
 from dataclasses import asdict, dataclass, replace
@@ -221,7 +224,7 @@ class PhysicsLayer:
     THICKNESSES = (0.01, 0.005, 0.0025)
 
     def __init__(self, rig, beta=1.0, stiffness=10.0, damping=0.02, density=1050.0, thickness=None, physics=True):
-        from rig import PhysicalRigging, SecondaryMotion
+        from rig import PhysicalRigging
 
         self.rig = rig
         self.skin = rig.vertices_of_part(rig.skin_part)
@@ -371,25 +374,28 @@ def _cached_embedding(cache: _Cache):
     return rig
 
 
-def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) -> dict:
+def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, started: float | None = None) -> dict:
     """Run the whole command; returns the report (also written as JSON).
 
     ``sequential``: every stage in one thread, one frame at a time through all of them
-    (the baseline of benchmarks/animate.py; the output is the same)."""
+    (the baseline of benchmarks/animate.py; the output is the same). ``started``: the
+    ``time.perf_counter()`` the wall time and the real-time factor count from (the
+    command's start, its imports included); default: this call."""
     import cv2
 
     from physrig._io import atomic_output, check_writable
     from physrig._paths import cache_home, face_model_dir
     from pipeline._assets import default_rig_path
-    from pipeline._export import GLTF_TO_BLENDER, Pc2Writer, quaternion_xyzw
+    from pipeline._export import quaternion_xyzw
     from pipeline._solve import OnlineSolver, Performance, write_live_link_csv
     from pipeline._stages import Pipeline, Stage, StageError, named_error
-    from render import FaceRenderer, Mp4Writer, RenderOptions, draw_landmarks, even_size, frame_camera
+    from pipeline._present import Presenter, PresenterProcess, PresentSpec, Shot
+    from render import RenderOptions, even_size
     from rig import Animation, primitive_vertices, write_glb
     from threadpoolctl import threadpool_limits
     from tracking import FaceTracker, FaceTrackerOptions, VideoSource
 
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() if started is None else started
     video = Path(config.video)
     if not video.exists():
         raise InputNotFoundError(f"video not found: {video}")
@@ -411,14 +417,36 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     source = _cached_embedding(cache)
     with _stage("character"):
         character = load_character(config.character, source, cache)
-    with _stage("simulate"):
-        physics = PhysicsLayer(character, config.beta, config.stiffness, config.damping, config.density,
-                               config.thickness, config.physics)
+
+    # Output geometry: the input (scaled to at most MAX_HEIGHT) beside a 4:3 render of the same height.
+    out_h = min(height, MAX_HEIGHT)
+    scale = out_h / height
+    left_w = int(round(width * scale))
+    render_w, render_h = even_size(int(round(out_h * 4 / 3)), out_h)
+    out_w = render_w + (left_w if config.layout == "side-by-side" else 0)
+    video_target = config.output.with_name(f".{config.output.name}.video.mp4") if audio else config.output
+    start_t = config.start or 0.0
+    spec = PresentSpec(character.neutral, character.faces, character.face_part, list(character.part_names),
+                       RenderOptions(render_w, render_h, samples=config.samples, shading="fast"), config.layout, (out_w, out_h), fps,
+                       video_target, config.pc2, primitive_vertices(character), start_t)
+    # The picture end's process starts now: its imports and OpenGL context come up while
+    # the spring mesh is built and the tracker starts.
+    child = None if sequential else PresenterProcess(spec)
+    try:
+        with _stage("simulate"):
+            physics = PhysicsLayer(character, config.beta, config.stiffness, config.damping, config.density,
+                                   config.thickness, config.physics)
+    except BaseException:
+        if child is not None:
+            child.close(keep=False)
+        raise
     timings["setup_s"] = time.perf_counter() - clock
 
     # The track and the solve, from the cache when this video was seen with these settings.
     models = (face_model_dir() / "manifest.json").read_text() if (face_model_dir() / "manifest.json").is_file() else ""
-    tracker_options = FaceTrackerOptions(spin=False)
+    # One thread, not spinning, for the models and the encoder: the stages run side by side
+    # and fill the cores themselves; one thread apiece costs the least CPU time per frame.
+    tracker_options = FaceTrackerOptions(threads=1, spin=False)
     track_key = _key("track", __version__, _hash_file(video), config.start, config.end,
                      repr(replace(tracker_options, model_dir=None)), models)
     solve_key = _key("solve", track_key, _hash_file(default_rig_path()), config.focal, config.neutral, config.calibrate)
@@ -427,20 +455,11 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
     if cached_track is None:
         cache.status.setdefault("solve", "miss")
 
-    # Output geometry: the input (scaled to at most MAX_HEIGHT) beside a 4:3 render of the same height.
-    out_h = min(height, MAX_HEIGHT)
-    scale = out_h / height
-    left_w = int(round(width * scale))
-    render_w, render_h = even_size(int(round(out_h * 4 / 3)), out_h)
-    out_w = render_w + (left_w if config.layout == "side-by-side" else 0)
-    render_options = RenderOptions(render_w, render_h, samples=config.samples)
-
     L_count = len(source.embedding.triangle)
     track_out = {"fh": None, "frames": 0}
     solver = OnlineSolver(source, (width, height), config.focal, config.neutral, config.calibrate)
     perf_rows: dict[int, tuple] = {}
     held: dict[int, _Frame] = {}
-    start_t = config.start or 0.0
     end_t = config.end
 
     def decode(_):
@@ -475,6 +494,12 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
                 row = np.full((L_count, 2), np.nan, "<f4") if result.landmarks is None else result.landmarks
                 track_out["fh"].write(np.asarray(row, dtype="<f4").tobytes())
                 track_out["frames"] += 1
+        # What the render needs of the picture: the left panel at its output size (or
+        # nothing), so that the frames held during the solve's warm-up stay small.
+        if config.layout != "side-by-side":
+            item.rgb = None
+        elif scale != 1.0:
+            item.rgb = cv2.resize(item.rgb, (left_w, out_h), interpolation=cv2.INTER_AREA)
         yield item
 
     def track_close(ok):
@@ -536,65 +561,53 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
         item.surface, _ = physics.step(item.weights, world, dt)
         yield item
 
-    renderer = {}
+    def shot(item: _Frame) -> Shot:
+        rotation = None if item.pose is None else CV_TO_GL @ item.pose[:3, :3]  # the head's turn as the camera sees it
+        landmarks = None if item.landmarks is None or item.rgb is None else (item.landmarks * scale).astype(np.float32)
+        return Shot(item.index, item.time, item.rgb, landmarks, item.surface.astype(np.float32), rotation,
+                    item.weights is not None)
 
-    def render_setup():
-        camera = frame_camera(character.neutral, render_options)
-        renderer["r"] = FaceRenderer(character.neutral, character.faces, character.face_part, character.part_names,
-                                     render_options, camera, depth=False)
+    if sequential:  # the baseline: the picture end in this thread too
+        presenter = Presenter(spec)
 
-    def render(item: _Frame):
-        pose = np.eye(4)
-        if item.pose is not None:
-            pose[:3, :3] = CV_TO_GL @ item.pose[:3, :3]  # the head's turn as the camera sees it
-        face = renderer["r"].render(item.surface, pose).color
-        if config.layout == "side-by-side":
-            left = item.rgb
-            if item.landmarks is not None:
-                left = draw_landmarks(left.copy(), item.landmarks)
-            if scale != 1.0:
-                left = cv2.resize(left, (left_w, out_h), interpolation=cv2.INTER_AREA)
-            image = np.hstack([left, face])
-        else:
-            image = face.copy()
-        label = f"{item.time + start_t:7.2f} s" + ("" if item.weights is not None else "  no face")
-        cv2.putText(image, label, (10, out_h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-        item.image = image
-        item.rgb = None
-        yield item
+        def render(item: _Frame):
+            item.image = presenter.render(shot(item))
+            yield item
 
-    def render_close(ok):
-        if "r" in renderer:
-            renderer["r"].close()
+        def encode(item: _Frame):
+            presenter.encode(shot(item), item.image)
+            item.image = item.rgb = None
+            yield item
 
-    writers = {}
-    video_target = config.output.with_name(f".{config.output.name}.video.mp4") if audio else config.output
-    order = primitive_vertices(character)
+        stages_end = [Stage("render", render, setup=presenter.open_render, close=lambda ok: presenter.close_render()),
+                      Stage("encode", encode, setup=presenter.open_encode, close=presenter.close_encode)]
+    else:  # the picture end in its own process (started during the set-up above)
+        def render(item: _Frame):
+            child.send(shot(item))
+            item.rgb = item.surface = None
+            yield item
 
-    def encode_setup():
-        writers["mp4"] = Mp4Writer(video_target, fps, out_w, out_h, crf=20, preset="superfast")
-        if config.pc2 is not None:
-            writers["pc2"] = Pc2Writer(config.pc2, len(order), fps)
+        def encode(item: _Frame):
+            child.acknowledged(item.index)
+            yield item
 
-    def encode(item: _Frame):
-        writers["mp4"].write(item.image)
-        if "pc2" in writers:
-            writers["pc2"].write(item.surface[order] @ GLTF_TO_BLENDER.T)
-        yield item
-
-    def encode_close(ok):
-        for w in writers.values():
-            w.close(keep=ok)
+        stages_end = [Stage("render", render), Stage("encode", encode, close=lambda ok: child.close(keep=ok))]
 
     stages = [Stage("decode", decode), Stage("track", track, setup=track_setup, close=track_close),
-              Stage("solve", solve, flush=solve_flush), Stage("simulate", simulate),
-              Stage("render", render, setup=render_setup, close=render_close),
-              Stage("encode", encode, setup=encode_setup, close=encode_close)]
+              Stage("solve", solve, flush=solve_flush), Stage("simulate", simulate)] + stages_end
     total = None
     if frames_hint:
         span = (end_t if end_t is not None else frames_hint / fps) - start_t
         total = max(1, int(round(span * fps)))
-    pipeline = Pipeline(stages, on_item=(lambda name: progress(name)) if progress else None)
+    # The solve holds its warm-up's frames back (seconds of them) while it estimates the
+    # focal length and calibrates: a queue that deep lets the tracker run on meanwhile.
+    warmup_frames = min(int(math.ceil(fps * solver.until)) + 1, 150)
+    # The solve and the simulation share a thread: both hold the GIL most of their time,
+    # and two threads of them only added the switching between them.
+    pipeline = Pipeline(stages, on_item=(lambda name: progress(name)) if progress else None,
+                        depths={"solve": max(6, warmup_frames)}, together=("simulate",))
+    if child is not None:
+        child.stop = pipeline.stopping  # a stage waiting on the child gives up when the pipeline stops
     if progress is not None:
         progress.start([s.name for s in stages], total)
     try:
@@ -603,6 +616,8 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
         with threadpool_limits(limits=1, user_api="blas"):
             pipeline.run_sequential() if sequential else pipeline.run()
     except BaseException as exc:
+        if child is not None:
+            child.close(keep=False)
         if track_out["fh"] is not None:  # the run failed: its track is not kept
             track_out["fh"].close()
             Path(track_out["fh"].name).unlink(missing_ok=True)
@@ -644,11 +659,13 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
         write_glb(config.glb, character, name=config.glb.stem,
                   animation=Animation(times[present], weights[present], quaternion_xyzw(R), t))
     wall = time.perf_counter() - t_start
+    usage = resource.getrusage(resource.RUSAGE_SELF)
     duration = frames / fps
     stage_report = {}
     busy_total = 0.0
     for name, st in pipeline.stats.items():
-        busy = float(st.busy)
+        # The picture end's own busy time, measured in its process (here its stages only hand over).
+        busy = float(child.busy[name] if child is not None and name in child.busy else st.busy)
         busy_total += busy
         stage_report[name] = {"ms_per_frame": 1000 * busy / max(frames, 1), "busy_s": busy, "frames": st.items}
     report = {
@@ -665,6 +682,8 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False) 
         "stages": stage_report,
         "overlap": busy_total / max(pipeline.wall, 1e-9),
         "sequential": sequential,
+        "processes": {"main": {"peak_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime},
+                      "render": child.usage if child is not None else None},
         "setup": timings,
         "cache": cache.status,
         "fit": {

@@ -67,13 +67,29 @@ class Stage:
 
 
 class Pipeline:
-    """Runs stages in threads joined by queues of ``depth`` items."""
+    """Runs stages in threads joined by queues of ``depth`` items; ``depths`` gives the queue
+    into a named stage another size (a stage that holds items back for a while, like the
+    solve's warm-up, needs a deeper one so that the stages before it keep working)."""
 
-    def __init__(self, stages: list[Stage], depth: int = 6, on_item: Callable[[str], None] | None = None):
+    def __init__(self, stages: list[Stage], depth: int = 6, on_item: Callable[[str], None] | None = None,
+                 depths: dict[str, int] | None = None, together: tuple[str, ...] = ()):
         self.stages = stages
         self.stats = {s.name: StageStats(s.name) for s in stages}
-        self._queues = [queue.Queue(maxsize=depth) for _ in range(len(stages) - 1)]
+        depths = depths or {}
+        # Threads: each runs a run of consecutive stages; a stage named in ``together`` joins
+        # the thread of the stage before it (two GIL-bound stages gain nothing from two threads
+        # but the switching between them).
+        self._segments: list[list[int]] = []
+        for k, stage in enumerate(stages):
+            if k and stage.name in together:
+                self._segments[-1].append(k)
+            else:
+                self._segments.append([k])
+        self._queues = [queue.Queue(maxsize=depths.get(stages[seg[0]].name, depth)) for seg in self._segments[1:]]
         self._stop = threading.Event()
+        #: Set when the pipeline stops early (a failure, Ctrl-C): work that waits on
+        #: something outside the pipeline should give up when it is.
+        self.stopping = self._stop
         self._errors: list[StageError] = []
         self._on_item = on_item
         self.wall = 0.0
@@ -95,13 +111,16 @@ class Pipeline:
                 continue
         return False, None
 
-    def _run(self, k: int) -> None:
-        stage = self.stages[k]
-        stats = self.stats[stage.name]
-        out = self._queues[k] if k < len(self._queues) else None
+    def _run(self, j: int) -> None:
+        """The thread of segment ``j``: its stages, an item passed from one to the next in turn."""
+        segment = self._segments[j]
+        inbox = self._queues[j - 1] if j > 0 else None
+        out = self._queues[j] if j < len(self._queues) else None
         ok = False
 
-        def emit(items) -> bool:
+        def emit(k: int, items) -> bool:
+            """Run what stage ``k`` yields through the rest of the segment, then out."""
+            stats = self.stats[self.stages[k].name]
             t0 = time.perf_counter()
             produced = iter(items)
             while True:
@@ -111,44 +130,72 @@ class Pipeline:
                     break
                 finally:
                     stats.busy += time.perf_counter() - t0
-                if out is not None and not self._put(out, item):
+                if k < segment[-1]:
+                    if not emit(k + 1, self.stages[k + 1].work(item)):
+                        return False
+                elif out is not None and not self._put(out, item):
                     return False
                 stats.items += 1
                 if self._on_item is not None:
-                    self._on_item(stage.name)
+                    self._on_item(self.stages[k].name)
                 t0 = time.perf_counter()
             return True
 
+        current = self.stages[segment[0]].name
         try:
-            if stage.setup is not None:
-                stage.setup()
-            if k == 0:
-                if not emit(stage.work(None)):
+            for k in segment:
+                current = self.stages[k].name
+                if self.stages[k].setup is not None:
+                    self.stages[k].setup()
+            first = segment[0]
+            current = self.stages[first].name
+            if inbox is None:
+                if not emit(first, self.stages[first].work(None)):
                     return
             else:
                 while True:
-                    got, item = self._get(self._queues[k - 1])
+                    got, item = self._get(inbox)
                     if not got:
                         return
                     if item is _END:
                         break
-                    if not emit(stage.work(item)):
+                    if not emit(first, self.stages[first].work(item)):
                         return
-            if stage.flush is not None and not emit(stage.flush()):
-                return
+            for k in segment:
+                current = self.stages[k].name
+                if self.stages[k].flush is not None and not emit(k, self.stages[k].flush()):
+                    return
             if out is not None:
                 self._put(out, _END)
             ok = True
         except BaseException as exc:  # noqa: BLE001 - reported with the stage's name, re-raised by run()
-            self._errors.append(StageError(stage.name, exc))
+            # A StageError already names its stage (the render process reports its own).
+            self._errors.append(exc if isinstance(exc, StageError) else StageError(self._failing(exc, segment, current), exc))
             self._stop.set()
         finally:
-            if stage.close is not None:
-                try:
-                    stage.close(ok and not self._stop.is_set())
-                except BaseException as exc:  # noqa: BLE001
-                    self._errors.append(StageError(stage.name, exc))
-                    self._stop.set()
+            for k in segment:
+                stage = self.stages[k]
+                if stage.close is not None:
+                    try:
+                        stage.close(ok and not self._stop.is_set())
+                    except BaseException as exc:  # noqa: BLE001
+                        self._errors.append(exc if isinstance(exc, StageError) else StageError(stage.name, exc))
+                        self._stop.set()
+
+    def _failing(self, exc: BaseException, segment: list[int], current: str) -> str:
+        """The stage of ``segment`` whose code raised ``exc`` (the innermost frame of one of
+        its functions), else ``current``."""
+        codes = {}
+        for k in segment:
+            for fn in (self.stages[k].work, self.stages[k].flush, self.stages[k].setup):
+                code = getattr(fn, "__code__", None)
+                if code is not None:
+                    codes[code] = self.stages[k].name
+        name, tb = current, exc.__traceback__
+        while tb is not None:
+            name = codes.get(tb.tb_frame.f_code, name)
+            tb = tb.tb_next
+        return name
 
     def run_sequential(self) -> None:
         """Run every stage in this thread, one item at a time through all of them: the
@@ -166,6 +213,8 @@ class Pipeline:
                 except StopIteration:
                     stats.busy += time.perf_counter() - t
                     return
+                except StageError:
+                    raise
                 except Exception as exc:  # reported with the stage that raised it
                     raise StageError(self.stages[k].name, exc) from None
                 stats.busy += time.perf_counter() - t
@@ -191,8 +240,9 @@ class Pipeline:
     def run(self) -> None:
         """Run to the end. Raises :class:`StageError` for the first stage that failed, or
         ``KeyboardInterrupt`` (after every stage has stopped and closed)."""
-        threads = [threading.Thread(target=self._run, args=(k,), name=f"physrig-{s.name}", daemon=True)
-                   for k, s in enumerate(self.stages)]
+        threads = [threading.Thread(target=self._run, args=(j,), daemon=True,
+                                    name="physrig-" + "+".join(self.stages[k].name for k in seg))
+                   for j, seg in enumerate(self._segments)]
         t0 = time.perf_counter()
         for t in threads:
             t.start()

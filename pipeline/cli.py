@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
+import time
 import warnings
 from importlib import metadata
 from pathlib import Path
@@ -12,6 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from physrig import PhysrigError, UnknownExpressionError, __version__
+
+#: When this command started (its imports included): ``animate``'s real-time factor counts from here.
+_STARTED = time.perf_counter()
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -217,6 +221,8 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
     an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache")
     an.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0, help="MSAA samples under EGL")
+    an.add_argument("--sequential", action="store_true",
+                    help="run the stages one after another in one thread (the benchmark's baseline; slower)")
 
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "
@@ -354,7 +360,7 @@ def _cmd_animate(args) -> int:
         )
     except ValueError as exc:
         raise UnknownExpressionError(str(exc)) from None
-    report = run_animate(config, StageProgress())
+    report = run_animate(config, StageProgress(), sequential=args.sequential, started=_STARTED)
     slowest = max(report["stages"].items(), key=lambda kv: kv[1]["ms_per_frame"])
     print(f"wrote {config.output} ({report['frames']} frames, {report['duration_s']:.2f} s) in {report['wall_s']:.1f} s: "
           f"real-time factor {report['realtime_factor']:.2f}, slowest stage {slowest[0]} "

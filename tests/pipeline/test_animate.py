@@ -276,7 +276,15 @@ def test_ctrl_c_leaves_no_output_and_a_trustworthy_cache(clip, tmp_path):
     cmd = [sys.executable, "-m", "pipeline", "animate", str(clip / "video.mp4"), "-o", str(tmp_path / "out.mp4"),
            "--pc2", str(tmp_path / "a.pc2")]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # well into the stages (setup takes about 3 s)
+    # Interrupt well into the stages: once the streamed track (a temporary file until the
+    # run ends) holds 60 frames, the solve has started and frames are being rendered.
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        partial = list((home / "animate").glob(".track-*.partial")) if (home / "animate").exists() else []
+        if partial and partial[0].stat().st_size >= 60 * 478 * 2 * 4:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

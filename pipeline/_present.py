@@ -1,0 +1,322 @@
+"""The picture end of ``physrig animate``: render, composite, encode (MP4 and PC2) — in a
+process of its own.
+
+Threads of one process share the GIL. Measured on 2 cores: the spring step and the
+render, each alone 9.6 and 12.2 ms a frame, took 16.7 and 17.1 ms run side by side in
+two threads, and 10.5 and 12.9 ms in two processes. So ``physrig animate`` runs this end
+in a child process (a fresh interpreter, so that no lock or OpenGL state is inherited and
+no main module is imported again), fed one :class:`Shot` a frame through a pipe, at most a
+few in flight, and answering each with an acknowledgement; the sequential baseline runs
+the same :class:`Presenter` in-process.
+
+The child ignores Ctrl-C: the parent gets it, stops its stages and tells the child to
+abort, which deletes the partial outputs. A child whose parent disappears aborts too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import multiprocessing
+import os
+import pickle
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from physrig import PhysrigError
+
+#: How long the parent waits for the child to start (imports, OpenGL context) or finish.
+START_TIMEOUT = 120.0
+
+
+@dataclass
+class PresentSpec:
+    """Everything the picture end needs, picklable.
+
+    ``neutral``, ``faces``, ``face_part``, ``part_names``: the character; ``options``: the
+    render's RenderOptions; ``layout``: "side-by-side" or "render"; ``size``: the output
+    frame (width, height); ``video``: the MP4 to write; ``pc2`` and ``order``: the point
+    cache and its vertex order (GLB/Blender); ``start``: seconds added to the time label.
+    """
+
+    neutral: np.ndarray
+    faces: np.ndarray
+    face_part: np.ndarray
+    part_names: list[str]
+    options: object
+    layout: str
+    size: tuple[int, int]
+    fps: float
+    video: Path
+    pc2: Path | None
+    order: np.ndarray
+    start: float = 0.0
+
+
+@dataclass
+class Shot:
+    """One frame for the picture end: the left panel (already at its output size) with its
+    landmarks in panel pixels, the surface (rig space) and the head's turn (OpenGL axes,
+    None for none)."""
+
+    index: int
+    time: float
+    panel: np.ndarray | None
+    landmarks: np.ndarray | None
+    surface: np.ndarray
+    rotation: np.ndarray | None
+    present: bool
+
+
+class Presenter:
+    """Renders, composites and writes frames (the render and encode stages)."""
+
+    def __init__(self, spec: PresentSpec):
+        self.spec = spec
+        self._renderer = None
+        self._writers: dict = {}
+
+    def open_render(self) -> None:
+        from render import FaceRenderer, frame_camera
+
+        s = self.spec
+        camera = frame_camera(s.neutral, s.options)
+        self._renderer = FaceRenderer(s.neutral, s.faces, s.face_part, s.part_names, s.options, camera, depth=False)
+
+    def render(self, shot: Shot) -> np.ndarray:
+        """The output frame (height, width, 3) uint8 of ``shot``."""
+        import cv2
+
+        from render import draw_landmarks
+
+        pose = np.eye(4)
+        if shot.rotation is not None:
+            pose[:3, :3] = shot.rotation
+        face = self._renderer.render(shot.surface, pose).color
+        if self.spec.layout == "side-by-side":
+            left = shot.panel
+            if shot.landmarks is not None:
+                left = draw_landmarks(left.copy(), shot.landmarks)
+            image = np.hstack([left, face])
+        else:
+            image = face.copy()
+        label = f"{shot.time + self.spec.start:7.2f} s" + ("" if shot.present else "  no face")
+        h = image.shape[0]
+        cv2.putText(image, label, (10, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        return image
+
+    def close_render(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def open_encode(self) -> None:
+        from pipeline._export import Pc2Writer
+        from render import Mp4Writer
+
+        s = self.spec
+        # One x264 thread: the other stages fill the cores; one thread costs the least CPU.
+        self._writers["mp4"] = Mp4Writer(s.video, s.fps, s.size[0], s.size[1], crf=20, preset="superfast", threads=1)
+        if s.pc2 is not None:
+            self._writers["pc2"] = Pc2Writer(s.pc2, len(s.order), s.fps)
+
+    def encode(self, shot: Shot, image: np.ndarray) -> None:
+        from pipeline._export import GLTF_TO_BLENDER
+
+        self._writers["mp4"].write(image)
+        if "pc2" in self._writers:
+            self._writers["pc2"].write(shot.surface[self.spec.order] @ GLTF_TO_BLENDER.T)
+
+    def close_encode(self, keep: bool) -> None:
+        writers, self._writers = self._writers, {}
+        for w in writers.values():
+            w.close(keep=keep)
+
+
+def _child(conn) -> None:
+    """The child process: two stages of its own, render (and composite) then encode, in two
+    threads (x264 and llvmpipe release the GIL, so they overlap); each shot acknowledged
+    once written. ``None`` ends the run (outputs kept); ``"abort"``, a closed pipe or a
+    vanished parent end it with the outputs deleted."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # terminated: delete the partial outputs first
+    from threadpoolctl import threadpool_limits
+
+    from pipeline._stages import Pipeline, Stage, StageError
+
+    threadpool_limits(limits=1, user_api="blas")
+    parent = os.getppid()
+    try:
+        presenter = Presenter(conn.recv())
+    except (EOFError, OSError):
+        return
+
+    def open_render():
+        presenter.open_render()
+        conn.send(("ready",))
+
+    def receive(_):
+        while True:
+            if not conn.poll(1.0):
+                if os.getppid() != parent:
+                    raise _Stopped
+                continue
+            shot = conn.recv()
+            if shot is None:
+                return
+            if shot == "abort":
+                raise _Stopped
+            yield shot, presenter.render(shot)
+
+    def encode(job):
+        shot, image = job
+        presenter.encode(shot, image)
+        conn.send(("done", shot.index))
+        yield shot
+
+    pipeline = Pipeline([Stage("render", receive, setup=open_render, close=lambda ok: presenter.close_render()),
+                         Stage("encode", encode, setup=presenter.open_encode, close=presenter.close_encode)])
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            pipeline.run()
+    except StageError as exc:
+        if not isinstance(exc.error, (_Stopped, EOFError, BrokenPipeError)):
+            with contextlib.suppress(OSError):
+                conn.send(("error", exc.stage, _portable(exc.error)))
+        return
+    except (EOFError, OSError):  # the parent is gone
+        return
+    busy = {name: st.busy for name, st in pipeline.stats.items()}
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    conn.send(("closed", busy, {"peak_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime}))
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """``exc`` if it pickles (physrig's errors do), else a PhysrigError with its message."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:  # noqa: BLE001 - any exception that does not survive pickling
+        return PhysrigError(f"{type(exc).__name__}: {exc}")
+
+
+class PresenterProcess:
+    """The parent's side: starts the child (``python -m pipeline._present``, in a session of
+    its own so that Ctrl-C reaches only the parent), sends shots (at most ``depth`` in
+    flight), collects acknowledgements.
+
+    ``stop`` is an event the caller sets to give up waiting (the pipeline stopping).
+    """
+
+    def __init__(self, spec: PresentSpec, depth: int = 6):
+        self._conn, theirs = multiprocessing.Pipe(duplex=True)
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[1])  # where the packages are, however physrig was started
+        env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        # llvmpipe rasterizes in the rendering thread itself: its own threads cost a third
+        # more CPU time a frame (measured: 32 against 24 ms for render + encode), and the
+        # other stages keep the cores busy anyway.
+        env.setdefault("LP_NUM_THREADS", "0")
+        self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno())],
+                                         pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        theirs.close()
+        try:
+            self._conn.send(spec)
+        except OSError as exc:
+            raise PhysrigError(f"could not start the render process ({exc})") from None
+        self._slots = threading.Semaphore(depth)
+        self.stop = threading.Event()
+        self.busy = {"render": 0.0, "encode": 0.0}
+        #: The child's peak resident memory (MB) and CPU seconds, once it has closed.
+        self.usage = {"peak_mb": math.nan, "cpu_s": math.nan}
+        self._ready = False
+        self._closed = False
+
+    def _receive(self, timeout: float | None = None):
+        """The child's next message; raises the child's error (a StageError naming its stage)."""
+        from pipeline._stages import StageError
+
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if self.stop.is_set():
+                raise _Stopped
+            try:
+                ready = self._conn.poll(0.1)
+                message = self._conn.recv() if ready else None
+            except (EOFError, OSError):
+                message, ready = None, False
+            if not ready:
+                code = self._process.poll()
+                if code is not None and not self._conn.poll(0):
+                    raise StageError("render", PhysrigError(f"the render process ended unexpectedly (exit code {code})"))
+                if deadline is not None and time.monotonic() > deadline:
+                    raise StageError("render", PhysrigError("the render process did not answer"))
+                continue
+            if message[0] == "error":
+                raise StageError(message[1], message[2])
+            return message
+
+    def wait_ready(self) -> None:
+        if not self._ready:
+            if self._receive(START_TIMEOUT)[0] != "ready":
+                raise RuntimeError("the render process spoke out of turn")
+            self._ready = True
+
+    def send(self, shot: Shot) -> None:
+        self.wait_ready()
+        while not self._slots.acquire(timeout=0.1):
+            if self.stop.is_set():
+                raise _Stopped
+        try:
+            self._conn.send(shot)
+        except OSError:  # the child is gone: say why, if it said
+            self._receive(5.0)
+            raise
+
+    def acknowledged(self, index: int) -> None:
+        """Wait until the child has written frame ``index``."""
+        message = self._receive()
+        if message[:2] != ("done", index):
+            raise RuntimeError(f"the render process answered {message[:2]} for frame {index}")
+        self._slots.release()
+
+    def close(self, keep: bool) -> None:
+        """End the child: its outputs renamed into place (``keep``) or deleted. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._conn.send(None if keep else "abort")
+            if keep:
+                self.stop = threading.Event()  # the pipeline ended: wait for the child's last word
+                message = self._receive(START_TIMEOUT)
+                if message[0] == "closed":
+                    self.busy, self.usage = message[1], message[2]
+        except (OSError, _Stopped):
+            pass
+        finally:
+            try:
+                self._process.wait(timeout=30.0)
+            except subprocess.TimeoutExpired:
+                self._process.terminate()
+                self._process.wait()
+            self._conn.close()
+
+
+class _Stopped(Exception):
+    """The pipeline is stopping: a stage waiting on the child gives up."""
+
+
+if __name__ == "__main__":
+    from multiprocessing.connection import Connection
+
+    _child(Connection(int(sys.argv[1])))
