@@ -432,32 +432,33 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     # The picture end's process starts now: its imports and OpenGL context come up while
     # the spring mesh is built and the tracker starts.
     child = None if sequential else PresenterProcess(spec)
-    try:
+    try:  # until the pipeline owns the child (its encode stage closes it), a failure here aborts it
         with _stage("simulate"):
             physics = PhysicsLayer(character, config.beta, config.stiffness, config.damping, config.density,
                                    config.thickness, config.physics)
+        timings["setup_s"] = time.perf_counter() - clock
+
+        # The track and the solve, from the cache when this video was seen with these settings.
+        models = (face_model_dir() / "manifest.json").read_text() if (face_model_dir() / "manifest.json").is_file() else ""
+        # One thread, not spinning, for the models and the encoder: the stages run side by side
+        # and fill the cores themselves; one thread apiece costs the least CPU time per frame.
+        tracker_options = FaceTrackerOptions(threads=1, spin=False)
+        track_key = _key("track", __version__, _hash_file(video), config.start, config.end,
+                         repr(replace(tracker_options, model_dir=None)), models)
+        solve_key = _key("solve", track_key, _hash_file(default_rig_path()), config.focal, config.neutral,
+                         config.calibrate)
+        cached_track = cache.landmarks(track_key)
+        cached_solve = cache.load("solve", solve_key) if cached_track is not None else None
+        if cached_track is None:
+            cache.status.setdefault("solve", "miss")
+        solver = OnlineSolver(source, (width, height), config.focal, config.neutral, config.calibrate)
     except BaseException:
         if child is not None:
             child.close(keep=False)
         raise
-    timings["setup_s"] = time.perf_counter() - clock
-
-    # The track and the solve, from the cache when this video was seen with these settings.
-    models = (face_model_dir() / "manifest.json").read_text() if (face_model_dir() / "manifest.json").is_file() else ""
-    # One thread, not spinning, for the models and the encoder: the stages run side by side
-    # and fill the cores themselves; one thread apiece costs the least CPU time per frame.
-    tracker_options = FaceTrackerOptions(threads=1, spin=False)
-    track_key = _key("track", __version__, _hash_file(video), config.start, config.end,
-                     repr(replace(tracker_options, model_dir=None)), models)
-    solve_key = _key("solve", track_key, _hash_file(default_rig_path()), config.focal, config.neutral, config.calibrate)
-    cached_track = cache.landmarks(track_key)
-    cached_solve = cache.load("solve", solve_key) if cached_track is not None else None
-    if cached_track is None:
-        cache.status.setdefault("solve", "miss")
 
     L_count = len(source.embedding.triangle)
     track_out = {"fh": None, "frames": 0}
-    solver = OnlineSolver(source, (width, height), config.focal, config.neutral, config.calibrate)
     perf_rows: dict[int, tuple] = {}
     held: dict[int, _Frame] = {}
     end_t = config.end
