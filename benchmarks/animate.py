@@ -4,11 +4,13 @@ side-by-side layout on, in its concurrent form against the same stages run one a
 other in one thread (``--sequential``, the sum), in one run.
 
     .venv/bin/python benchmarks/animate.py [--seconds 4 10] [--runs 3]
+    .venv/bin/python benchmarks/animate.py --seconds 120 --runs 1   # a long clip
 
 Each run starts with the track and solve caches emptied (so it tracks and fits), and the
 two modes alternate. Prints medians over the runs for each clip length: per stage, its
 busy ms per frame (in the concurrent mode the render and encode stages run in their own
-process; a stage's busy time includes waiting for a core or the GIL), the overlap (busy
+process, where the render's busy time also counts its waits for the next frame; a stage's
+busy time includes waiting for a core or the GIL), the overlap (busy
 seconds of all stages / seconds the stages ran; 1 is sequential, 2 fills two cores), the
 command's wall time and real-time factor (clip seconds / wall seconds), and the cores.
 """

@@ -1,10 +1,11 @@
 """Concurrent stages joined by bounded queues: the slowest stage, not the sum, sets the speed.
 
-Each stage is a thread that takes items from its input queue, transforms them (one item
-may yield none, one or several: a stage may hold items back), and puts the results on
-its output queue; ``None`` marks the end. A stage's failure stops them all and is
-reported with the stage's name; so is Ctrl-C. Each stage records its busy time (not the
-time it waits on its queues), so the overlap can be measured.
+Each stage is a thread (or shares the thread of the stage before it) that takes items
+from its input queue, transforms them (one item may yield none, one or several: a stage
+may hold items back), and puts the results on its output queue; ``None`` marks the end.
+A stage's failure stops them all and is reported with the stage's name; so is Ctrl-C.
+Each stage records its busy time (not the time it waits on its queues, except that a
+first stage's source counts its own waits), so the overlap can be measured.
 """
 
 from __future__ import annotations
