@@ -185,8 +185,7 @@ def _child(conn) -> None:
     pipeline = Pipeline([Stage("render", receive, setup=open_render, close=lambda ok: presenter.close_render()),
                          Stage("encode", encode, setup=presenter.open_encode, close=presenter.close_encode)])
     try:
-        with threadpool_limits(limits=1, user_api="blas"):
-            pipeline.run()
+        pipeline.run()
     except StageError as exc:
         if not isinstance(exc.error, (_Stopped, EOFError, BrokenPipeError)):
             with contextlib.suppress(OSError):
@@ -222,8 +221,8 @@ class PresenterProcess:
         root = str(Path(__file__).resolve().parents[1])  # where the packages are, however physrig was started
         env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         # llvmpipe rasterizes in the rendering thread itself: its own threads cost a third
-        # more CPU time a frame (measured: 32 against 24 ms for render + encode), and the
-        # other stages keep the cores busy anyway.
+        # more CPU time a frame (measured in this process fed alone: about 32 against 24 ms
+        # for render + encode), and the other stages keep the cores busy anyway.
         env.setdefault("LP_NUM_THREADS", "0")
         self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno())],
                                          pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
