@@ -294,6 +294,7 @@ class _Frame:
     residual: float = math.nan
     surface: np.ndarray | None = None
     image: np.ndarray | None = None
+    shot: object = None  # the picture end's view of the frame (pipeline._present.Shot)
 
 
 def _ranges(indices: list[int]) -> list[list[int]]:
@@ -572,12 +573,13 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
         presenter = Presenter(spec)
 
         def render(item: _Frame):
-            item.image = presenter.render(shot(item))
+            item.shot = shot(item)
+            item.image = presenter.render(item.shot)
             yield item
 
         def encode(item: _Frame):
-            presenter.encode(shot(item), item.image)
-            item.image = item.rgb = None
+            presenter.encode(item.shot, item.image)
+            item.image = item.rgb = item.shot = None
             yield item
 
         stages_end = [Stage("render", render, setup=presenter.open_render, close=lambda ok: presenter.close_render()),

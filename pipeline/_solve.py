@@ -78,11 +78,11 @@ def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, h
     from rig import FitOptions, FrameFit, SubspaceFitter
 
     sample = frames[np.linspace(0, len(frames) - 1, min(6, len(frames))).astype(int)]
-    options = FitOptions(temporal=0.0)
+    fitter = SubspaceFitter(rig, intrinsics(1.0, width, height), FitOptions(temporal=0.0))
     tried: dict[float, list] = {}  # log f -> the sample's fits
 
     def cost(log_f):
-        fitter = SubspaceFitter(rig, intrinsics(math.exp(log_f), width, height), options)
+        fitter.K = intrinsics(math.exp(log_f), width, height)  # the rig's precomputation is kept
         near = min(tried, key=lambda v: abs(v - log_f)) if tried else None
         fits = []
         for j, k in enumerate(sample):

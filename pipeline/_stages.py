@@ -129,6 +129,10 @@ class Pipeline:
                     item = next(produced)
                 except StopIteration:
                     break
+                except StageError:
+                    raise
+                except BaseException as exc:  # named by the stage whose code raised it
+                    raise StageError(self.stages[k].name, exc) from None
                 finally:
                     stats.busy += time.perf_counter() - t0
                 if k < segment[-1]:
@@ -142,14 +146,13 @@ class Pipeline:
                 t0 = time.perf_counter()
             return True
 
-        current = self.stages[segment[0]].name
+        current = self.stages[segment[0]].name  # the stage being set up (emit names the others)
         try:
             for k in segment:
                 current = self.stages[k].name
                 if self.stages[k].setup is not None:
                     self.stages[k].setup()
             first = segment[0]
-            current = self.stages[first].name
             if inbox is None:
                 if not emit(first, self.stages[first].work(None)):
                     return
@@ -163,7 +166,6 @@ class Pipeline:
                     if not emit(first, self.stages[first].work(item)):
                         return
             for k in segment:
-                current = self.stages[k].name
                 if self.stages[k].flush is not None and not emit(k, self.stages[k].flush()):
                     return
             if out is not None:
@@ -171,7 +173,7 @@ class Pipeline:
             ok = True
         except BaseException as exc:  # noqa: BLE001 - reported with the stage's name, re-raised by run()
             # A StageError already names its stage (the render process reports its own).
-            self._errors.append(exc if isinstance(exc, StageError) else StageError(self._failing(exc, segment, current), exc))
+            self._errors.append(exc if isinstance(exc, StageError) else StageError(current, exc))
             self._stop.set()
         finally:
             for k in segment:
@@ -182,21 +184,6 @@ class Pipeline:
                     except BaseException as exc:  # noqa: BLE001
                         self._errors.append(exc if isinstance(exc, StageError) else StageError(stage.name, exc))
                         self._stop.set()
-
-    def _failing(self, exc: BaseException, segment: list[int], current: str) -> str:
-        """The stage of ``segment`` whose code raised ``exc`` (the innermost frame of one of
-        its functions), else ``current``."""
-        codes = {}
-        for k in segment:
-            for fn in (self.stages[k].work, self.stages[k].flush, self.stages[k].setup):
-                code = getattr(fn, "__code__", None)
-                if code is not None:
-                    codes[code] = self.stages[k].name
-        name, tb = current, exc.__traceback__
-        while tb is not None:
-            name = codes.get(tb.tb_frame.f_code, name)
-            tb = tb.tb_next
-        return name
 
     def run_sequential(self) -> None:
         """Run every stage in this thread, one item at a time through all of them: the

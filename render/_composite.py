@@ -43,9 +43,8 @@ def draw_nodes(color: np.ndarray, depth: np.ndarray, camera: Camera, points: np.
 
 
 #: A dot of radius about 1.2 px, as coverage weights on the 3x3 pixels around a point.
-_DOT = [(dy, dx, w) for dy, dx, w in
-        [(0, 0, 1.0), (-1, 0, 0.6), (1, 0, 0.6), (0, -1, 0.6), (0, 1, 0.6),
-         (-1, -1, 0.2), (-1, 1, 0.2), (1, -1, 0.2), (1, 1, 0.2)]]
+_DOT = ((0, 0, 1.0), (-1, 0, 0.6), (1, 0, 0.6), (0, -1, 0.6), (0, 1, 0.6),
+        (-1, -1, 0.2), (-1, 1, 0.2), (1, -1, 0.2), (1, 1, 0.2))
 
 
 def draw_landmarks(color: np.ndarray, points: np.ndarray, rgb=(60, 230, 90)) -> np.ndarray:

@@ -42,7 +42,6 @@ class _StableProgramCache(ShaderProgramCache):
 
     def __init__(self, shader_dir=None, fast_shading: bool = False):
         super().__init__(shader_dir)
-        self._by_source: dict = {}
         self._ours = SHADERS if fast_shading else None
 
     def _file(self, name):
@@ -54,18 +53,13 @@ class _StableProgramCache(ShaderProgramCache):
 
     def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
         key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
-        program = self._by_source.get(key)
+        program = self._program_cache.get(key)
         if program is None:
             files = [self._file(f) for f in (vertex_shader, fragment_shader, geometry_shader)]
             program = ShaderProgram(vertex_shader=files[0], fragment_shader=files[1], geometry_shader=files[2],
                                     defines=defines or {})
             self._program_cache[key] = program  # deleted by clear()
-            self._by_source[key] = program
         return program
-
-    def clear(self):
-        super().clear()
-        self._by_source = {}
 
 
 class _Renderer(pyrender.Renderer):
