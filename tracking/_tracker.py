@@ -3,7 +3,8 @@
 Each frame's crop comes from the previous frame's landmarks; the detector runs only
 when there is no face to follow (the first frame, or presence dropped below its
 threshold, or the face left the frame), and then on that same frame, so a face that
-comes back is re-acquired at once. Lost frames are reported absent, never filled with
+comes back is re-acquired at once; the landmarks found from its box are refined once
+from their own crop. Lost frames are reported absent, never filled with
 stale points. With several faces the largest is followed (or the one ``face_index``
 ranks); after a loss, the detection nearest to where the face was is taken back.
 """
@@ -140,6 +141,11 @@ class FaceTracker:
             face = self._choose(faces)
             if face is not None:
                 result = self._landmarks.run(frame, face.roi())
+                if result.presence >= self.options.min_presence:
+                    # The detector's box is coarser than a crop from landmarks: refined once,
+                    # as every later frame's crop is (MediaPipe does not; its first frame of
+                    # a face is ~1 px off the next ones on a still face).
+                    result = self._landmarks.run(frame, result.next_roi())
                 if result.presence < self.options.min_presence:
                     result = None
         if result is None:
