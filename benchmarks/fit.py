@@ -18,6 +18,7 @@ import os
 import statistics
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -37,7 +38,9 @@ def main() -> None:
 
     out = run_synth(SynthConfig(output=Path(tempfile.mkdtemp()), seconds=args.seconds, seed=1))
     truth = np.load(out / "truth.npz")
-    rig = ensure_embedding(load_rig(default_rig_path()))
+    full = ensure_embedding(load_rig(default_rig_path()))
+    # The truth's landmarks are surface points: fitted with the surface model, exact for them.
+    rig = replace(full, embedding=full.embedding.surface_only())
     rng = np.random.default_rng(0)
     L = truth["landmarks"] + rng.normal(0, 0.5, truth["landmarks"].shape)
     opts = FitOptions()
@@ -55,6 +58,15 @@ def main() -> None:
         ours_t.append(time.perf_counter() - t0)
         ours_w.append(r.weights)
         ours_r.append(rot_err(r.R, k))
+
+    # The model that tracked landmarks are fitted with adds the tracker's sliding with the
+    # view (a spline over a grid of directions, and its derivative, each step): timed alone.
+    tracker_model = SubspaceFitter(full, truth["K"], opts)
+    full_t = []
+    for l in L:
+        t0 = time.perf_counter()
+        tracker_model.fit(l)
+        full_t.append(time.perf_counter() - t0)
 
     # The baseline: the same objective, all 6 + K unknowns at once, by scipy (trust-region reflective).
     sel = fitter.mask
@@ -94,6 +106,7 @@ def main() -> None:
     print(f"fit benchmark: {len(L)} frames, {len(rig.names)} shapes, {int(sel.sum())} landmarks, {os.cpu_count()} cores")
     print(f"physrig SubspaceFitter: {a:8.3f} ms/frame, weights MAE {mae(ours_w):.4f} (first {n_base} frames: "
           f"{mae(ours_w[:n_base]):.4f}), rotation error max {max(ours_r):.3f} deg")
+    print(f"  with the tracker model (as for tracked landmarks): {statistics.median(full_t[1:]) * 1000:8.3f} ms/frame")
     print(f"scipy least_squares:    {b:8.3f} ms/frame, weights MAE {mae(theirs_w):.4f} (its {n_base} frames), "
           f"rotation error max {max(theirs_r):.3f} deg")
     print(f"ratio scipy/physrig: {b / a:.1f}x")

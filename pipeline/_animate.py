@@ -358,21 +358,13 @@ def _stage(name: str):
 
 
 def _cached_embedding(cache: _Cache):
-    """The default head with its landmark embedding, built once (renders + tracker, ~2 s)
+    """The default head with its landmark embedding, built once (renders + tracker, ~6 s)
     and kept in the cache."""
     from pipeline._assets import default_rig_path
     from pipeline._synth import ensure_embedding
-    from rig import LandmarkEmbedding, load_rig
+    from rig import load_rig
 
-    rig = load_rig(default_rig_path())
-    key = _key("embedding", __version__, _hash_file(default_rig_path()))
-    hit = cache.load("embedding", key)
-    if hit is not None:
-        return replace(rig, embedding=LandmarkEmbedding(hit["triangle"], hit["bary"], hit["mask"], hit["contour"]))
-    rig = ensure_embedding(rig)
-    e = rig.embedding
-    cache.save("embedding", key, triangle=e.triangle, bary=e.bary, mask=e.mask, contour=e.contour)
-    return rig
+    return ensure_embedding(load_rig(default_rig_path()), cache.directory)
 
 
 def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, started: float | None = None) -> dict:

@@ -177,7 +177,7 @@ def auto_correspondences(source, target, max_spread: float = 0.004):
     from pipeline._synth import ensure_embedding
 
     source = ensure_embedding(source)
-    embedding, report = build_embedding(target)
+    embedding, report = build_embedding(target, responses=False)  # the surface points are all it needs
     ids = stable_landmarks()
     good = source.embedding.mask[ids] & embedding.mask[ids] & (np.nan_to_num(report.spread[ids], nan=np.inf) <= max_spread)
     ids = ids[good]

@@ -9,7 +9,7 @@ their median, and each combined point is snapped to the closest point of the sur
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
@@ -36,8 +36,20 @@ class EmbeddingReport:
     spread: np.ndarray
 
 
-def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 480)):
+#: The camera directions (yaw, pitch in degrees, rig space) on which the tracker's sliding
+#: is measured: the synthetic performances' range (±30°, ±20°) and a margin.
+GRID_YAW = (-40.0, -20.0, 0.0, 20.0, 40.0)
+GRID_PITCH = (-30.0, -15.0, 0.0, 15.0, 30.0)
+
+
+def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 480), responses: bool = True):
     """The landmark embedding of ``rig`` (a :class:`rig.LandmarkEmbedding`) and a report.
+
+    ``responses``: also measure how the tracker's landmarks slide with the view (renders
+    of the neutral from the GRID_YAW x GRID_PITCH directions) and move with each
+    blendshape (a frontal render of each at weight 1): the embedding's ``view_offsets``
+    and ``motion``. Each tracked landmark is lifted onto its camera ray at the depth of
+    its surface point; the offsets are the lifted points less the surface points, rig space.
 
     Raises
     ------
@@ -53,46 +65,133 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
 
     model_dir = Path(model_dir or face_model_dir())
     detector = FaceDetector(model_dir / "face_detector.onnx")
-    landmarks = LandmarkModel(model_dir / "face_landmarks_detector.onnx")
+    model = LandmarkModel(model_dir / "face_landmarks_detector.onnx")
+
+    def track(frame):
+        faces = detector.detect(frame.color)
+        if not faces:
+            return None
+        result = model.run(frame.color, max(faces, key=lambda d: d.area).roi())
+        for _ in range(2):  # refine from its own landmarks, as the tracker does
+            result = model.run(frame.color, result.next_roi())
+        return result.points if result.presence >= 0.5 else None
+
     estimates = []
     with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(*size)) as renderer:
         for yaw, pitch in views:
             pose = view_pose(yaw, pitch)
             frame = renderer.render(rig.neutral, pose)
-            faces = detector.detect(frame.color)
-            if not faces:
+            points = track(frame)
+            if points is None:
                 continue
-            result = landmarks.run(frame.color, max(faces, key=lambda d: d.area).roi())
-            for _ in range(2):  # refine from its own landmarks, as the tracker does
-                result = landmarks.run(frame.color, result.next_roi())
-            if result.presence < 0.5:
-                continue
-            px = np.clip(np.round(result.points - 0.5).astype(int), 0, [size[0] - 1, size[1] - 1])
+            px = np.clip(np.round(points - 0.5).astype(int), 0, [size[0] - 1, size[1] - 1])
             d = frame.depth[px[:, 1], px[:, 0]].astype(np.float64)
-            world = renderer.camera.unproject(result.points, np.where(d > 0, d, np.nan))
+            world = renderer.camera.unproject(points, np.where(d > 0, d, np.nan))
             inv = np.linalg.inv(pose)
             estimates.append(world @ inv[:3, :3].T + inv[:3, 3])
-    if len(estimates) < 2:
-        raise NoFaceError(
-            f"the tracker found the rig's face in {len(estimates)} of {len(views)} renders; an embedding needs a "
-            "rig that looks like a face and faces +Z (Y up); give the landmarks in a JSON file instead"
-        )
-    stack = np.stack(estimates)  # (views, 478, 3), NaN where the landmark fell off the surface
-    combined = np.nanmedian(stack, axis=0)
-    missing = ~np.isfinite(combined).all(axis=1)
-    spread = np.nanmedian(np.linalg.norm(stack - combined, axis=2), axis=0)
-    tri, bary = closest_points(rig.neutral, rig.faces, np.where(missing[:, None], 0.0, combined))
-    mask = ~missing
-    contour = np.zeros(len(mask), dtype=bool)
-    contour[face_oval()] = True
-    return LandmarkEmbedding(tri, bary, mask, contour), EmbeddingReport(len(estimates), spread)
+        if len(estimates) < 2:
+            raise NoFaceError(
+                f"the tracker found the rig's face in {len(estimates)} of {len(views)} renders; an embedding needs a "
+                "rig that looks like a face and faces +Z (Y up); give the landmarks in a JSON file instead"
+            )
+        stack = np.stack(estimates)  # (views, 478, 3), NaN where the landmark fell off the surface
+        combined = np.nanmedian(stack, axis=0)
+        missing = ~np.isfinite(combined).all(axis=1)
+        spread = np.nanmedian(np.linalg.norm(stack - combined, axis=2), axis=0)
+        tri, bary = closest_points(rig.neutral, rig.faces, np.where(missing[:, None], 0.0, combined))
+        mask = ~missing
+        contour = np.zeros(len(mask), dtype=bool)
+        contour[face_oval()] = True
+        embedding = LandmarkEmbedding(tri, bary, mask, contour)
+        if responses:
+            embedding = _measure_responses(embedding, rig, renderer, track)
+    return embedding, EmbeddingReport(len(estimates), spread)
+
+
+def _lift(renderer, pose: np.ndarray, surface: np.ndarray, tracked: np.ndarray) -> np.ndarray:
+    """Rig-space points of the ``tracked`` pixels (L, 2), each on its camera ray at the
+    depth of its ``surface`` point (L, 3, rig space), for a render at world-from-rig ``pose``."""
+    camera = renderer.camera
+    _, depth = camera.project(surface @ pose[:3, :3].T + pose[:3, 3])
+    world = camera.unproject(tracked, depth)
+    return (world - pose[:3, 3]) @ pose[:3, :3]
+
+
+def _measure_responses(embedding, rig, renderer, track):
+    """``embedding`` with the tracker's view offsets and motion measured on renders (see
+    :func:`build_embedding`); whatever the tracker misses is left to the surface."""
+    base = embedding.points(rig.neutral, rig.faces)
+    keep = embedding.mask[:, None]
+    table = np.full((len(GRID_YAW), len(GRID_PITCH)) + base.shape, np.nan)
+    for i, yaw in enumerate(GRID_YAW):
+        for j, pitch in enumerate(GRID_PITCH):
+            pose = view_pose(-yaw, pitch)  # turns the rig so that the camera sees it from (yaw, pitch)
+            points = track(renderer.render(rig.neutral, pose))
+            if points is not None:
+                table[i, j] = np.where(keep, _lift(renderer, pose, base, points) - base, 0.0)
+    seen = np.isfinite(table[:, :, 0, 0])
+    front = GRID_YAW.index(0.0), GRID_PITCH.index(0.0)
+    if not seen[front]:
+        return embedding  # not even frontal: nothing to measure against
+    cells = np.argwhere(seen)
+    for i, j in np.argwhere(~seen):  # directions the tracker missed take the nearest measured one
+        ni, nj = cells[np.argmin(np.abs(cells - (i, j)).sum(axis=1))]
+        table[i, j] = table[ni, nj]
+    motion = embedding.surface_motion(rig.deltas, rig.faces)
+    rest = base + table[front]  # the frontal neutral, as tracked
+    for k in range(len(rig.deltas)):
+        w = np.zeros(len(rig.deltas))
+        w[k] = 1.0
+        V = rig.evaluate(w)
+        points = track(renderer.render(V, np.eye(4)))
+        if points is not None:  # the image-plane motion the tracker saw; depth from the surface
+            moved = _lift(renderer, np.eye(4), embedding.points(V, rig.faces), points) - rest
+            motion[:, :2, k] = np.where(keep, moved[:, :2], motion[:, :2, k])
+    return replace(embedding, view_yaw=np.array(GRID_YAW), view_pitch=np.array(GRID_PITCH),
+                   view_offsets=table, motion=motion)
+
+
+#: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
+EMBEDDING_RECIPE = 2
+
+
+def cached_embedding(rig, directory: Path | None):
+    """``build_embedding(rig)``'s embedding, kept in ``directory`` (None: not kept) as
+    ``embedding-<key>.npz``; the key hashes the rig's mesh and blendshapes, the landmark
+    model and the recipe, so a changed rig or model is embedded anew. A damaged entry is
+    rebuilt; an entry is written whole or not at all."""
+    import hashlib
+
+    from physrig._io import atomic_output
+    from physrig._paths import face_model_dir
+    from rig import LandmarkEmbedding
+
+    if directory is None:
+        return build_embedding(rig)[0]
+    h = hashlib.sha256(f"embedding {EMBEDDING_RECIPE}".encode())
+    for array in (rig.neutral, rig.faces, rig.deltas, rig.face_part):
+        h.update(np.ascontiguousarray(array).tobytes())
+    h.update(json.dumps([list(rig.names), list(rig.part_names)]).encode())
+    h.update((face_model_dir() / "face_landmarks_detector.onnx").read_bytes())
+    path = Path(directory) / f"embedding-{h.hexdigest()[:24]}.npz"
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                hit = LandmarkEmbedding.from_arrays(z)
+            if hit is not None and len(hit.triangle) == len(hit.bary):
+                return hit
+        except (OSError, ValueError, KeyError, EOFError):
+            pass  # damaged: built again below
+    embedding = build_embedding(rig)[0]
+    with atomic_output(path, "embedding cache") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **embedding.arrays())
+    return embedding
 
 
 def apply_overrides(embedding, rig, path: Path):
     """Entries of a JSON file ``{"landmarks": {"id": {"vertex": v} | {"triangle": t, "bary": [..]}}}``
-    replace the automatic ones."""
-    from rig import LandmarkEmbedding
-
+    replace the automatic ones (each then follows its surface point: what the tracker was
+    measured to do holds for the automatic point only)."""
     try:
         spec = json.loads(Path(path).read_text())["landmarks"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -109,4 +208,5 @@ def apply_overrides(embedding, rig, path: Path):
         else:
             tri[i], bary[i] = int(entry["triangle"]), np.asarray(entry["bary"], dtype=float)
         mask[i] = True
-    return LandmarkEmbedding(tri, bary, mask, embedding.contour)
+    placed = [int(k) for k in spec]
+    return replace(embedding, triangle=tri, bary=bary, mask=mask).follow_surface(placed, rig)

@@ -56,9 +56,8 @@ def observable_shapes(rig, threshold: float = 1e-3) -> np.ndarray:
     """(K,) bool: shapes that move some landmark by ``threshold`` metres across the view
     (x or y, frontal); the others (tongueOut, mostly-depth motions) cannot be seen in 2-D."""
     emb = rig.embedding
-    tri = rig.faces[emb.triangle[emb.mask]]
-    motion = np.einsum("lj,kljd->kld", emb.bary[emb.mask], rig.deltas[:, tri])
-    return np.abs(motion[:, :, :2]).max(axis=(1, 2)) > threshold
+    motion = emb.basis(rig)[emb.mask]  # (L, 3, K)
+    return np.abs(motion[:, :2]).max(axis=(0, 1)) > threshold
 
 
 def intrinsics(focal: float, width: int, height: int) -> np.ndarray:
@@ -120,24 +119,27 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
     """Per-landmark offsets (L, 3), rig space, that make the rig's neutral match the
     performer's on ``frames`` (which should be neutral).
 
-    For each frame the head pose is fitted on the neutral shape; each observed landmark
-    is lifted onto its camera ray at the model point's depth; the differences, brought
-    into rig space, are averaged over the frames and smoothed over the face (each
-    landmark takes the mean of its nearest ``neighbours``).
+    For each frame the head pose is fitted on the neutral shape (the weights held at 0);
+    each observed landmark is lifted onto its camera ray at the model point's depth; the
+    differences, brought into rig space, are averaged over the frames and smoothed over
+    the face (each landmark takes the mean of its nearest ``neighbours``).
     """
     from scipy.spatial import cKDTree
 
-    from rig import SubspaceFitter
+    from rig import FitOptions, SubspaceFitter
 
-    fitter = SubspaceFitter(rig, K)
+    # A prior of 1e6 face sizes per unit weight: the fit moves the pose alone.
+    fitter = SubspaceFitter(rig, K, FitOptions(l2=1e6, first_iterations=10))
     Kinv = np.linalg.inv(K)
     acc = np.zeros_like(fitter.base)
     count = np.zeros(len(fitter.base))
     for k in frames:
         l = landmarks[k]
         sel = fitter.mask & np.isfinite(l).all(axis=1)
-        R, t = fitter.initial_pose(l, sel)
-        X = fitter.base @ R.T + t
+        fitter.reset()
+        fit = fitter.fit(l)
+        R, t = fit.R, fit.t
+        X = fitter.model_points(np.zeros(fitter.n_weights), R, t) @ R.T + t
         rays = np.c_[l, np.ones(len(l))] @ Kinv.T
         lifted = rays * X[:, 2:3]
         off = (lifted - X) @ R  # camera -> rig axes (R orthonormal: Rᵀ applied on the right)
@@ -149,10 +151,16 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
 
 
 def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0) -> np.ndarray:
-    """Frame indices of the ``seconds``-long window with the smallest mean total weight."""
+    """Frame indices of the ``seconds``-long window with the smallest mean total weight
+    (whole windows only: one that the end of the track cuts short is not compared, unless
+    the track is shorter than ``seconds``)."""
     total = np.where(np.isfinite(weights).all(axis=1), np.nansum(weights, axis=1), np.inf)
+    step = float(np.median(np.diff(timestamps))) if len(timestamps) > 1 else 0.0
+    last_start = max(timestamps[-1] + step - seconds, timestamps[0]) + 1e-9
     best, best_cost = None, np.inf
     for i in range(len(total)):
+        if timestamps[i] > last_start and best is not None:
+            break
         window = np.flatnonzero((timestamps >= timestamps[i]) & (timestamps < timestamps[i] + seconds))
         cost = total[window].mean()
         if cost < best_cost:

@@ -3,7 +3,9 @@
 A rig performs a random sequence of expressions (shapes acting together as faces do:
 blink with squint, smile with cheek squint) while the head turns and moves; physrig
 renders it to video, and writes beside it the ground truth: weights per frame, the head
-pose, the camera, and the 2-D landmarks projected from the rig's landmark embedding.
+pose, the camera, and the 2-D landmarks projected from the rig's landmark embedding (its
+surface points; where the tracker puts its landmarks differs by its sliding, which the
+embedding measures and the fit of tracked landmarks models).
 The tests of the fit and of ``physrig animate`` run on these.
 """
 
@@ -123,13 +125,17 @@ def camera_from_world(camera) -> np.ndarray:
     return M
 
 
-def ensure_embedding(rig):
-    """``rig`` with a landmark embedding (built automatically when it has none)."""
+def ensure_embedding(rig, cache: Path | None | bool = True):
+    """``rig`` with a landmark embedding (built automatically when it has none, ~6 s of
+    renders and tracking, and kept in ``$PHYSRIG_HOME/embeddings``, or in the folder
+    ``cache``; ``cache=None``: built, not kept)."""
     if rig.embedding is not None:
         return rig
-    from pipeline._embed import build_embedding
+    from physrig._paths import cache_home
+    from pipeline._embed import cached_embedding
 
-    return replace(rig, embedding=build_embedding(rig)[0])
+    directory = cache_home() / "embeddings" if cache is True else cache
+    return replace(rig, embedding=cached_embedding(rig, directory))
 
 
 def run_synth(config: SynthConfig) -> Path:

@@ -166,9 +166,9 @@ class SubspaceFitter:
         self.base = emb.points(self.rig.neutral, self.rig.faces)  # (L, 3)
         if self.offsets is not None:
             self.base = self.base + self.offsets
-        tri = self.rig.faces[emb.triangle]  # (L, 3)
         # (L, 3, K): each landmark's motion per unit of each weight, rig space.
-        self.basis = np.einsum("lj,kljd->ldk", emb.bary, self.rig.deltas[:, tri])
+        self.basis = emb.basis(self.rig)
+        self.embedding = emb
         w = np.ones(len(self.base))
         if emb.contour is not None:
             w[emb.contour] = self.options.contour_weight
@@ -188,8 +188,13 @@ class SubspaceFitter:
         self._prev = None
 
     def shape(self, a: np.ndarray) -> np.ndarray:
-        """Landmark positions (L, 3) for weights ``a`` (K,), rig space."""
+        """Landmark positions (L, 3) for weights ``a`` (K,), rig space, seen from the front."""
         return self.base + self.basis @ a
+
+    def model_points(self, a: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Where the model puts the landmarks (L, 3, rig space) for weights ``a`` seen from
+        the camera-from-rig pose ``(R, t)``: :meth:`shape` plus the tracker's sliding with the view."""
+        return self.shape(a) + self.embedding.view_offset(R, t)
 
     def project(self, P: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixels (n, 2) and camera points (n, 3) of rig points ``P`` under ``(R, t)``."""
@@ -241,9 +246,11 @@ class SubspaceFitter:
             steps = opts.iterations if steps is None else steps
         fx, fy = self.K[0, 0], self.K[1, 1]
         key = sel.tobytes()
+        emb = self.embedding
         if getattr(self, "_sel_key", None) != key:  # the usable landmarks rarely change
             self._sel_key, self._B, self._base_sel = key, self.basis[sel], self.base[sel]
-        B, base = self._B, self._base_sel
+            self._views = emb.view_table(sel)
+        B, base, views = self._B, self._base_sel, self._views
         lsel = l[sel]
         sw = np.repeat(self.point_weight[sel], 2)
         prior = np.zeros(6 + K_w)
@@ -255,7 +262,10 @@ class SubspaceFitter:
         x0 = np.zeros(6 + K_w)
         scale = None
         for _ in range(steps):
-            P = base + B @ a
+            # The tracker's sliding with the view, at the current pose, and its derivative
+            # with respect to the camera's centre in rig space.
+            off, d_off, d_angles = emb.view_offset(R, t, table=views, gradient=True)
+            P = base + B @ a + off
             u, X = self.project(P, R, t)
             if scale is None:  # residuals in face sizes
                 scale = max(float(np.ptp(u[:, 0])), 1.0)
@@ -276,6 +286,9 @@ class SubspaceFitter:
             J[:, 0, 3], J[:, 0, 4], J[:, 0, 5] = kx, 0.0, ex
             J[:, 1, 3], J[:, 1, 4], J[:, 1, 5] = 0.0, ky, ey
             J[:, :, 6:] = JR @ B
+            if d_off is not None:  # the pose moves the camera's centre c = -Rᵀt: dc/dω = -Rᵀ[t]×, dc/dt = -Rᵀ
+                d_pose = d_angles @ np.hstack([-R.T @ _skew(t), -R.T])  # (2, 6): yaw and pitch
+                J[:, :, :6] += (JR @ d_off) @ d_pose
             J = J.reshape(-1, 6 + K_w)
             J *= 1.0 / scale
             r = ((u - lsel) / scale).reshape(-1)
@@ -290,7 +303,7 @@ class SubspaceFitter:
             R = _rotation(x[:3]) @ R
             t = t + x[3:6]
             a = x[6:]
-        u, _ = self.project(base + B @ a, R, t)
+        u, _ = self.project(base + B @ a + emb.view_offset(R, t, table=views), R, t)
         residual = float(np.sqrt(np.mean(np.sum((u - lsel) ** 2, axis=1))))
         self._prev = FrameFit(a, R, t, residual)
         return self._prev

@@ -7,8 +7,9 @@ weights ``a`` is ``M0 + sum_i a_i B_i`` (the first term of the seed's energy).
 from __future__ import annotations
 
 import json
+import math
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
@@ -36,7 +37,16 @@ def part_material(part: str) -> tuple[tuple[float, float, float], float]:
 
 @dataclass(frozen=True)
 class LandmarkEmbedding:
-    """Where each tracker landmark lies on the rig surface.
+    """Where each tracker landmark lies on the rig surface, and how the tracker sees it move.
+
+    The surface points (``triangle``, ``bary``) are where the tracker puts the landmarks on
+    near-frontal renders of the neutral. The tracker's landmarks are not fixed surface
+    points, though: turned away, they slide (the chin and forehead points by several
+    pixels at 20 degrees of pitch), and under an expression they do not follow the surface
+    exactly (the lips' points slide along the lips). Where measured on renders of the rig
+    (``pipeline.build_embedding``), ``view_offsets`` and ``motion`` model both, and the fit
+    of tracked landmarks uses them; without them the landmarks are the surface points
+    (:meth:`surface_only`; synthetic ground truth is exact for that model).
 
     Attributes
     ----------
@@ -48,16 +58,149 @@ class LandmarkEmbedding:
         Landmarks the fit uses.
     contour : ndarray, bool, (L,) or None
         Landmarks that slide along the silhouette (the face oval): the fit down-weights them.
+    view_yaw, view_pitch : ndarray, float64, (A,) and (B,), or None
+        The grid of camera directions (degrees, rig space: yaw about +Y from +Z towards +X,
+        pitch towards +Y) on which ``view_offsets`` was measured.
+    view_offsets : ndarray, float64, (A, B, L, 3), or None
+        Rig space, metres: where the tracker puts each landmark of the neutral face, less
+        its surface point, seen from each direction of the grid (bilinear in between,
+        held at the grid's edge beyond it).
+    motion : ndarray, float64, (L, 3, K), or None
+        Each landmark's motion per unit of each blendshape weight as the tracker sees it
+        (rig space, metres; the depth component is the surface's). None: the surface
+        points' motion.
     """
 
     triangle: np.ndarray
     bary: np.ndarray
     mask: np.ndarray
     contour: np.ndarray | None = None
+    view_yaw: np.ndarray | None = None
+    view_pitch: np.ndarray | None = None
+    view_offsets: np.ndarray | None = None
+    motion: np.ndarray | None = None
+
+    #: The optional arrays, as named in a rig file (``landmark_<name>``).
+    OPTIONAL = ("contour", "view_yaw", "view_pitch", "view_offsets", "motion")
 
     def points(self, V: np.ndarray, F: np.ndarray) -> np.ndarray:
-        """The landmarks' positions (L, 3) on the mesh ``V`` (n, 3) / ``F`` (m, 3)."""
+        """The landmarks' surface points (L, 3) on the mesh ``V`` (n, 3) / ``F`` (m, 3)."""
         return np.einsum("ij,ijk->ik", self.bary, V[F[self.triangle]])
+
+    def surface_motion(self, deltas: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """(L, 3, K): the surface points' motion per unit of each of the blendshapes ``deltas`` (K, n, 3)."""
+        return np.einsum("lj,kljd->ldk", self.bary, deltas[:, F[self.triangle]])
+
+    def basis(self, rig: "Rig") -> np.ndarray:
+        """(L, 3, K): each landmark's motion per unit weight, the tracker's where measured."""
+        if self.motion is not None and self.motion.shape[2] == len(rig.deltas):
+            return self.motion
+        return self.surface_motion(rig.deltas, rig.faces)
+
+    def view_table(self, rows=None) -> np.ndarray | None:
+        """``view_offsets`` (of landmarks ``rows``) ready for :meth:`view_offset`: padded by
+        one linearly extrapolated direction on each side of the grid."""
+        if self.view_offsets is None:
+            return None
+        T = self.view_offsets if rows is None else self.view_offsets[:, :, rows]
+        T = np.concatenate([2 * T[:1] - T[1:2], T, 2 * T[-1:] - T[-2:-1]], axis=0)
+        T = np.concatenate([2 * T[:, :1] - T[:, 1:2], T, 2 * T[:, -1:] - T[:, -2:-1]], axis=1)
+        return np.ascontiguousarray(T)  # rows of the grid are sliced contiguously
+
+    def view_offset(self, R: np.ndarray, t: np.ndarray, table: np.ndarray | None = None,
+                    gradient: bool = False):
+        """The tracker's offsets (L, 3), rig space, for the camera-from-rig pose ``(R, t)``
+        (a Catmull-Rom spline over the grid: smooth, so a fit's steps see no kinks); 0.0
+        without a measured grid. ``table``: :meth:`view_table` for some landmarks.
+
+        ``gradient``: also return the offsets' derivatives (L, 3, 2) in the direction's yaw
+        and pitch (per degree) and those angles' derivatives (2, 3) with respect to the
+        camera's centre in rig space, ``c = -Rᵀ t``: the offsets' derivative in ``c`` is
+        their product (both None without a grid)."""
+        if self.view_offsets is None:
+            return (0.0, None, None) if gradient else 0.0
+        table = self.view_table() if table is None else table
+        c = -(R.T @ t)  # the camera's centre, rig space
+        rho2 = max(c[0] ** 2 + c[2] ** 2, 1e-24)
+        r2 = rho2 + c[1] ** 2
+        yaw = math.degrees(math.atan2(c[0], c[2]))
+        pitch = math.degrees(math.asin(max(-1.0, min(1.0, c[1] / math.sqrt(r2)))))
+        off, d_yaw, d_pitch = _spline(table, self.view_yaw, self.view_pitch, yaw, pitch, gradient)
+        if not gradient:
+            return off
+        d_off = np.empty(off.shape + (2,))
+        d_off[..., 0], d_off[..., 1] = d_yaw, d_pitch
+        deg, rho = 180.0 / math.pi, math.sqrt(rho2)
+        d_angles = np.array([[c[2] / rho2, 0.0, -c[0] / rho2],  # d yaw / dc
+                             [-c[1] * c[0] / r2 / rho, (1.0 - c[1] * c[1] / r2) / rho, -c[1] * c[2] / r2 / rho]])
+        return off, d_off, deg * d_angles  # d pitch / dc: (e_y - c_y c / r²) / rho
+
+    def follow_surface(self, rows, rig: "Rig") -> "LandmarkEmbedding":
+        """This embedding with landmarks ``rows`` modelled by their surface points alone
+        (for points placed by hand: what was measured for the automatic ones no longer holds)."""
+        if self.view_offsets is None and self.motion is None:
+            return self
+        offsets = None if self.view_offsets is None else self.view_offsets.copy()
+        motion = None if self.motion is None else self.motion.copy()
+        if offsets is not None:
+            offsets[:, :, rows] = 0.0
+        if motion is not None:
+            motion[rows] = self.surface_motion(rig.deltas, rig.faces)[rows]
+        return replace(self, view_offsets=offsets, motion=motion)
+
+    def surface_only(self) -> "LandmarkEmbedding":
+        """This embedding without the tracker's measured sliding and motion: the landmarks
+        are the surface points (the model that synthetic ground truth is exact for)."""
+        return replace(self, view_yaw=None, view_pitch=None, view_offsets=None, motion=None)
+
+    def arrays(self) -> dict:
+        """The arrays of a rig file (``landmark_*``)."""
+        out = {"landmark_triangle": self.triangle, "landmark_bary": self.bary, "landmark_mask": self.mask}
+        for name in self.OPTIONAL:
+            value = getattr(self, name)
+            if value is not None:
+                out[f"landmark_{name}"] = value
+        return out
+
+    @classmethod
+    def from_arrays(cls, z) -> "LandmarkEmbedding | None":
+        """The embedding in a rig file's arrays (a mapping), or None."""
+        if "landmark_triangle" not in z:
+            return None
+        optional = {name: z[f"landmark_{name}"] for name in cls.OPTIONAL if f"landmark_{name}" in z}
+        return cls(z["landmark_triangle"], z["landmark_bary"], z["landmark_mask"], **optional)
+
+
+def _catmull_rom(u: float, h: float) -> np.ndarray:
+    """(2, 4): the four Catmull-Rom weights at ``u`` in [0, 1] (the segment between the
+    middle two of four points ``h`` apart) and their derivatives in position (``u`` / h)."""
+    u2, u3 = u * u, u * u * u
+    return np.array([[0.5 * (-u3 + 2 * u2 - u), 0.5 * (3 * u3 - 5 * u2 + 2), 0.5 * (-3 * u3 + 4 * u2 + u),
+                      0.5 * (u3 - u2)],
+                     [0.5 * (-3 * u2 + 4 * u - 1) / h, 0.5 * (9 * u2 - 10 * u) / h, 0.5 * (-9 * u2 + 8 * u + 1) / h,
+                      0.5 * (3 * u2 - 2 * u) / h]])
+
+
+def _spline(table: np.ndarray, xs: np.ndarray, ys: np.ndarray, x: float, y: float, gradient: bool):
+    """A padded ``table`` (A + 2, B + 2, ...) over the grid ``xs`` (A,) x ``ys`` (B,)
+    interpolated at (x, y) by Catmull-Rom splines, clamped to the grid, and (``gradient``)
+    its derivatives in x and y (0 across a clamped edge); else None for those."""
+    cx, cy = min(max(x, xs[0]), xs[-1]), min(max(y, ys[0]), ys[-1])
+    i = min(int(np.searchsorted(xs, cx, side="right")) - 1, len(xs) - 2)
+    j = min(int(np.searchsorted(ys, cy, side="right")) - 1, len(ys) - 2)
+    hx, hy = xs[i + 1] - xs[i], ys[j + 1] - ys[j]
+    wx = _catmull_rom((cx - xs[i]) / hx, hx)
+    wy = _catmull_rom((cy - ys[j]) / hy, hy)
+    # Along x over the four padded rows i-1 .. i+2 (contiguous), then along y.
+    rows = table[i:i + 4].reshape(4, -1)
+    shape = table.shape[2:]
+    if not gradient:
+        return (wy[0] @ (wx[0] @ rows).reshape(table.shape[1], -1)[j:j + 4]).reshape(shape), None, None
+    along_x = (wx @ rows).reshape(2, table.shape[1], -1)[:, j:j + 4]
+    value = (wy[0] @ along_x[0]).reshape(shape)
+    dx = (wy[0] @ along_x[1]).reshape(shape) if cx == x else np.zeros(shape)
+    dy = (wy[1] @ along_x[0]).reshape(shape) if cy == y else np.zeros(shape)
+    return value, dx, dy
 
 
 @dataclass(frozen=True)
@@ -168,11 +311,7 @@ def save_rig(path: str | Path, rig: Rig) -> None:
         "part_names": np.asarray(rig.part_names, dtype=str),
     }
     if rig.embedding is not None:
-        arrays["landmark_triangle"] = rig.embedding.triangle
-        arrays["landmark_bary"] = rig.embedding.bary
-        arrays["landmark_mask"] = rig.embedding.mask
-        if rig.embedding.contour is not None:
-            arrays["landmark_contour"] = rig.embedding.contour
+        arrays.update(rig.embedding.arrays())
     with atomic_output(path, "rig file") as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, **arrays)
 
@@ -207,12 +346,7 @@ def load_rig(path: str | Path) -> Rig:
                 raise RigFormatError(
                     f"{path}: rig format version {version}, this physrig reads {RIG_FORMAT_VERSION}"
                 )
-            embedding = None
-            if "landmark_triangle" in z:
-                embedding = LandmarkEmbedding(
-                    z["landmark_triangle"], z["landmark_bary"], z["landmark_mask"],
-                    z["landmark_contour"] if "landmark_contour" in z else None,
-                )
+            embedding = LandmarkEmbedding.from_arrays(z)
             return Rig(
                 neutral=z["neutral"],
                 deltas=z["deltas"],

@@ -13,7 +13,9 @@ from rig import SubspaceFitter
 def test_calibration_removes_the_identity_difference(default_rig):
     from pipeline._synth import ensure_embedding
 
-    rig = ensure_embedding(default_rig)
+    # The surface model (landmarks on the surface): exact landmarks for it are known.
+    full = ensure_embedding(default_rig)
+    rig = replace(full, embedding=full.embedding.surface_only())
     V = rig.neutral.copy()
     # A smooth identity change: the lower face up to 8% wider, the nose 5 mm longer.
     low = np.clip((-V[:, 1] - 0.02) / 0.08, 0, 1)
@@ -45,3 +47,16 @@ def test_calibration_removes_the_identity_difference(default_rig):
     calibrated = weights(calibrate(rig, K, L, np.arange(30)))
     assert calibrated.mean() <= 0.05
     assert raw.mean() > 2 * calibrated.mean()
+
+
+def test_the_least_expressive_second_is_a_whole_second():
+    from pipeline._solve import least_expressive
+
+    ts = np.arange(90) / 30.0
+    W = np.full((90, 3), 0.5)
+    W[10:40] = 0.1  # a calm second
+    W[84:] = 0.0  # calmer, but only the last 0.2 s: the end cuts its window short
+    frames = least_expressive(W, ts)
+    assert (frames[0], frames[-1]) == (10, 39)
+    short = least_expressive(W[:12], ts[:12])  # a track shorter than a second: all of it
+    assert (short[0], short[-1]) == (0, 11)

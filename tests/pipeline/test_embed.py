@@ -16,7 +16,7 @@ def embedded(default_rig):
     return embedding, report
 
 
-def track_render(rig, pose):
+def track_render(rig, pose, V=None):
     from physrig._paths import face_model_dir
     from render import FaceRenderer, RenderOptions
     from tracking import FaceDetector, LandmarkModel
@@ -24,7 +24,7 @@ def track_render(rig, pose):
     d = FaceDetector(face_model_dir() / "face_detector.onnx")
     lm = LandmarkModel(face_model_dir() / "face_landmarks_detector.onnx")
     with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions()) as r:
-        frame = r.render(rig.neutral, pose)
+        frame = r.render(rig.neutral if V is None else V, pose)
         camera = r.camera
     res = lm.run(frame.color, d.detect(frame.color)[0].roi())
     for _ in range(2):
@@ -43,6 +43,35 @@ def test_embedding_reprojects_onto_the_tracked_landmarks_of_a_new_view(default_r
     inner = ~embedding.contour
     # The face is about 150 px wide here: 2.5 px is under 2% of it.
     assert err[inner].mean() < 2.5 and np.percentile(err[inner], 95) < 5.0
+
+
+@pytest.mark.parametrize("yaw, pitch", [(28.0, -22.0), (-12.0, 24.0)])
+def test_the_tracker_model_predicts_the_landmarks_of_a_new_view_and_expression(default_rig, embedded, yaw, pitch):
+    """Turned and smiling, off the grid the sliding was measured on: the surface points
+    plus the measured sliding and motion land nearer the tracker's landmarks than the
+    surface points do."""
+    from dataclasses import replace
+
+    from pipeline._synth import camera_from_world
+    from rig import SubspaceFitter
+
+    embedding, _ = embedded
+    rig = replace(default_rig, embedding=embedding)
+    a = np.zeros(len(rig.names))
+    a[[rig.names.index(n) for n in ("mouthSmileLeft", "mouthSmileRight")]] = 0.6
+    a[rig.names.index("jawOpen")] = 0.3
+    pose = view_pose(yaw, pitch)
+    tracked, camera = track_render(rig, pose, rig.evaluate(a))
+    M = camera_from_world(camera) @ pose
+    K = camera.intrinsics()
+
+    def error(model_rig):
+        X = SubspaceFitter(model_rig, K).model_points(a, M[:3, :3], M[:3, 3]) @ M[:3, :3].T + M[:3, 3]
+        return np.linalg.norm(X[:, :2] / X[:, 2:] * K[0, 0] + K[:2, 2] - tracked, axis=1).mean()
+
+    modelled, surface = error(rig), error(replace(rig, embedding=embedding.surface_only()))
+    # Pixels, mean over the 478 (the face is about 150 px wide: 3 px is 2% of it).
+    assert modelled < 0.6 * surface and modelled < 3.0
 
 
 def test_embedding_puts_landmarks_where_they_belong(default_rig, embedded):
@@ -67,6 +96,8 @@ def test_embedding_round_trips_with_the_rig(default_rig, embedded, tmp_path):
     np.testing.assert_array_equal(back.triangle, embedding.triangle)
     np.testing.assert_array_equal(back.bary, embedding.bary)
     np.testing.assert_array_equal(back.contour, embedding.contour)
+    for name in ("view_yaw", "view_pitch", "view_offsets", "motion"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(embedding, name))
 
 
 def test_overrides_replace_entries(default_rig, embedded, tmp_path):
@@ -76,6 +107,9 @@ def test_overrides_replace_entries(default_rig, embedded, tmp_path):
     out = apply_overrides(embedding, default_rig, tmp_path / "o.json")
     np.testing.assert_allclose(out.points(default_rig.neutral, default_rig.faces)[1], default_rig.neutral[v])
     np.testing.assert_array_equal(out.triangle[2:], embedding.triangle[2:])
+    # A point placed by hand follows its surface point: nothing measured is kept for it.
+    assert not out.view_offsets[:, :, 1].any() and out.view_offsets[:, :, 2].any()
+    np.testing.assert_allclose(out.motion[1], out.surface_motion(default_rig.deltas, default_rig.faces)[1])
     (tmp_path / "bad.json").write_text(json.dumps({"landmarks": {"999": {"vertex": 0}}}))
     with pytest.raises(RigFormatError, match="landmark 999 out of range"):
         apply_overrides(embedding, default_rig, tmp_path / "bad.json")

@@ -1,5 +1,7 @@
 """The subspace fit: its box-constrained solver, and weights and pose from exact landmarks."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
@@ -30,7 +32,9 @@ def synthetic(tmp_path_factory):
     from rig import load_rig
 
     out = run_synth(SynthConfig(output=tmp_path_factory.mktemp("synth"), seconds=2.0, seed=1))
-    return ensure_embedding(load_rig(default_rig_path())), dict(np.load(out / "truth.npz"))
+    full = ensure_embedding(load_rig(default_rig_path()))
+    # The truth's landmarks are surface points: the surface model explains them exactly.
+    return replace(full, embedding=full.embedding.surface_only()), dict(np.load(out / "truth.npz")), full
 
 
 def rotation_error_deg(R, R_true):
@@ -40,7 +44,7 @@ def rotation_error_deg(R, R_true):
 def test_exact_landmarks_with_half_pixel_noise_give_weights_and_pose(synthetic):
     from pipeline._solve import observable_shapes
 
-    rig, truth = synthetic
+    rig, truth, _ = synthetic
     fitter = SubspaceFitter(rig, truth["K"])
     rng = np.random.default_rng(0)
     W, rot = [], []
@@ -54,8 +58,30 @@ def test_exact_landmarks_with_half_pixel_noise_give_weights_and_pose(synthetic):
     assert max(rot) <= 0.5
 
 
+def test_the_tracker_model_is_fitted_consistently(synthetic):
+    """With the tracker's measured sliding and motion in the model, landmarks the model
+    predicts exactly (no noise) give back the weights and the pose (a faint prior: the
+    default's pull towards 0 is a bias by design)."""
+    from pipeline._solve import observable_shapes
+
+    _, truth, rig = synthetic
+    assert rig.embedding.view_offsets is not None and rig.embedding.motion is not None
+    K = truth["K"]
+    fitter = SubspaceFitter(rig, K, FitOptions(l2=1e-6, temporal=1e-6))
+    W, rot = [], []
+    for k, a in enumerate(truth["weights"]):
+        M = truth["pose_camera"][k]
+        X = fitter.model_points(a, M[:3, :3], M[:3, 3]) @ M[:3, :3].T + M[:3, 3]
+        r = fitter.fit(X[:, :2] / X[:, 2:] * K[0, 0] + K[:2, 2])
+        W.append(r.weights)
+        rot.append(rotation_error_deg(r.R, M[:3, :3]))
+    err = np.abs(np.array(W) - truth["weights"])
+    assert err[:, observable_shapes(rig)].mean() <= 0.01
+    assert max(rot) <= 0.2
+
+
 def test_fit_needs_an_embedding_and_enough_landmarks(synthetic):
-    rig, truth = synthetic
+    rig, truth, _ = synthetic
     bare = Rig(rig.neutral, rig.deltas, rig.names, rig.faces, rig.face_part, rig.part_names)
     with pytest.raises(ValueError, match="no landmark embedding.*physrig embed"):
         SubspaceFitter(bare, truth["K"])
@@ -66,7 +92,7 @@ def test_fit_needs_an_embedding_and_enough_landmarks(synthetic):
 
 
 def test_options_are_honoured(synthetic):
-    rig, truth = synthetic
+    rig, truth, _ = synthetic
     strong = SubspaceFitter(rig, truth["K"], FitOptions(l2=10.0)).fit(truth["landmarks"][20])
     weak = SubspaceFitter(rig, truth["K"], FitOptions(l2=1e-4)).fit(truth["landmarks"][20])
     assert strong.weights.sum() < 0.5 * weak.weights.sum()  # a strong prior holds the weights down
