@@ -64,7 +64,9 @@ def test_video_to_weights_through_the_tracker(chain, rig):
     assert err[:, obs].mean() <= 0.05
     rot = [np.degrees(np.arccos(np.clip((np.trace(perf.pose[k, :3, :3] @ truth["pose_camera"][k][:3, :3].T) - 1) / 2,
                                         -1, 1))) for k in range(len(err))]
-    assert np.median(rot) <= 2.0
+    # benchmarks/chain.py reports this clip and two others: median 0.5-1.2°, 90th percentile
+    # 1.3-2.3°, max 1.9-3.5° (the tracker's own error on expressive, turned frames).
+    assert np.median(rot) <= 1.0 and np.percentile(rot, 90) <= 2.0
     assert np.nanmedian(perf.residual) < 3.0
 
 
