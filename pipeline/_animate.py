@@ -358,13 +358,13 @@ def _stage(name: str):
 
 
 def _cached_embedding(cache: _Cache):
-    """The default head with its landmark embedding, built once (renders + tracker, ~6 s)
-    and kept in the cache."""
+    """The default head with its landmark embedding, built once (renders + tracker, ~8 s)
+    and kept where every command keeps it (not kept when the cache is off)."""
     from pipeline._assets import default_rig_path
     from pipeline._synth import ensure_embedding
     from rig import load_rig
 
-    return ensure_embedding(load_rig(default_rig_path()), cache.directory)
+    return ensure_embedding(load_rig(default_rig_path()), True if cache.directory is not None else None)
 
 
 def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, started: float | None = None) -> dict:
@@ -386,7 +386,9 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     from render import RenderOptions, even_size
     from rig import Animation, primitive_vertices, write_glb
     from threadpoolctl import threadpool_limits
+    from pipeline._embed import EMBEDDING_RECIPE
     from tracking import FaceTracker, FaceTrackerOptions, VideoSource
+    from tracking._tracker import TRACKER_REVISION
 
     t_start = time.perf_counter() if started is None else started
     video = Path(config.video)
@@ -436,10 +438,10 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
         # One thread, not spinning, for the models and the encoder: the stages run side by side
         # and fill the cores themselves; one thread apiece costs the least CPU time per frame.
         tracker_options = FaceTrackerOptions(threads=1, spin=False)
-        track_key = _key("track", __version__, _hash_file(video), config.start, config.end,
+        track_key = _key("track", __version__, TRACKER_REVISION, _hash_file(video), config.start, config.end,
                          repr(replace(tracker_options, model_dir=None)), models)
-        solve_key = _key("solve", track_key, _hash_file(default_rig_path()), config.focal, config.neutral,
-                         config.calibrate)
+        solve_key = _key("solve", track_key, _hash_file(default_rig_path()), EMBEDDING_RECIPE, config.focal,
+                         config.neutral, config.calibrate)
         cached_track = cache.landmarks(track_key)
         cached_solve = cache.load("solve", solve_key) if cached_track is not None else None
         if cached_track is None:

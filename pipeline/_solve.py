@@ -54,7 +54,9 @@ class Performance:
 
 def observable_shapes(rig, threshold: float = 1e-3) -> np.ndarray:
     """(K,) bool: shapes that move some landmark by ``threshold`` metres across the view
-    (x or y, frontal); the others (tongueOut, mostly-depth motions) cannot be seen in 2-D."""
+    (x or y, frontal), as the tracker was measured to see them (or, without that, as the
+    surface points move); the others cannot be seen in 2-D (the default head: cheekSquint,
+    which the tracker barely follows; by the surface alone tongueOut, inside the mouth)."""
     emb = rig.embedding
     motion = emb.basis(rig)[emb.mask]  # (L, 3, K)
     return np.abs(motion[:, :2]).max(axis=(0, 1)) > threshold

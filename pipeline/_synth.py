@@ -126,8 +126,8 @@ def camera_from_world(camera) -> np.ndarray:
 
 
 def ensure_embedding(rig, cache: Path | None | bool = True):
-    """``rig`` with a landmark embedding (built automatically when it has none, ~6 s of
-    renders and tracking, and kept in ``$PHYSRIG_HOME/embeddings``, or in the folder
+    """``rig`` with a landmark embedding (built automatically when it has none from
+    renders and tracking, ~8 s, kept in ``$PHYSRIG_HOME/embeddings``, or in the folder
     ``cache``; ``cache=None``: built, not kept)."""
     if rig.embedding is not None:
         return rig

@@ -29,7 +29,7 @@ from scipy.sparse.linalg import splu
 
 from physrig import CorrespondenceError
 from rig._closest import closest_points
-from rig._mesh import face_normals, vertex_normals
+from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig
 
 #: How each target vertex found its place on the deformed source (``SurfaceMap.method``).

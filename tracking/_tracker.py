@@ -83,6 +83,10 @@ class FaceTrackerResult:
         return self.landmarks is not None
 
 
+#: Bumped when the tracking loop's results change (caches of tracks made by an older loop are not reused).
+TRACKER_REVISION = 2
+
+
 class FaceTracker:
     """Face landmarks frame after frame. Use as a context manager.
 
