@@ -401,33 +401,35 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     cache = _Cache(cache_home() / "animate" if config.cache else None)
     timings: dict[str, float] = {}
 
-    clock = time.perf_counter()
-    with _stage("decode"):
-        with VideoSource(video) as probe:
-            frames_hint = probe.frame_count_hint
-            fps = float(probe.fps)
-            first = next(iter(probe))  # the upright size (a phone video's rotation applied)
-            height, width = first.rgb.shape[:2]
-        audio = _has_audio(video)
-    source = _cached_embedding(cache)
-    with _stage("character"):
-        character = load_character(config.character, source, cache)
-
-    # Output geometry: the input (scaled to at most MAX_HEIGHT) beside a 4:3 render of the same height.
-    out_h = min(height, MAX_HEIGHT)
-    scale = out_h / height
-    left_w = int(round(width * scale))
-    render_w, render_h = even_size(int(round(out_h * 4 / 3)), out_h)
-    out_w = render_w + (left_w if config.layout == "side-by-side" else 0)
-    video_target = config.output.with_name(f".{config.output.name}.video.mp4") if audio else config.output
-    start_t = config.start or 0.0
-    spec = PresentSpec(character.neutral, character.faces, character.face_part, list(character.part_names),
-                       RenderOptions(render_w, render_h, samples=config.samples, shading="fast"), config.layout, (out_w, out_h), fps,
-                       video_target, config.pc2, primitive_vertices(character), start_t)
-    # The picture end's process starts now: its imports and OpenGL context come up while
-    # the spring mesh is built and the tracker starts.
-    child = None if sequential else PresenterProcess(spec)
+    # The picture end's process starts first: its imports (most of a second) come up while
+    # the video is probed, the character loaded and the tracker started; it gets its spec below.
+    child = None if sequential else PresenterProcess()
     try:  # until the pipeline owns the child (its encode stage closes it), a failure here aborts it
+        clock = time.perf_counter()
+        with _stage("decode"):
+            with VideoSource(video) as probe:
+                frames_hint = probe.frame_count_hint
+                fps = float(probe.fps)
+                first = next(iter(probe))  # the upright size (a phone video's rotation applied)
+                height, width = first.rgb.shape[:2]
+            audio = _has_audio(video)
+        source = _cached_embedding(cache)
+        with _stage("character"):
+            character = load_character(config.character, source, cache)
+
+        # Output geometry: the input (scaled to at most MAX_HEIGHT) beside a 4:3 render of the same height.
+        out_h = min(height, MAX_HEIGHT)
+        scale = out_h / height
+        left_w = int(round(width * scale))
+        render_w, render_h = even_size(int(round(out_h * 4 / 3)), out_h)
+        out_w = render_w + (left_w if config.layout == "side-by-side" else 0)
+        video_target = config.output.with_name(f".{config.output.name}.video.mp4") if audio else config.output
+        start_t = config.start or 0.0
+        spec = PresentSpec(character.neutral, character.faces, character.face_part, list(character.part_names),
+                           RenderOptions(render_w, render_h, samples=config.samples, shading="fast"), config.layout, (out_w, out_h), fps,
+                           video_target, config.pc2, primitive_vertices(character), start_t)
+        if child is not None:
+            child.start(spec)
         with _stage("simulate"):
             physics = PhysicsLayer(character, config.beta, config.stiffness, config.damping, config.density,
                                    config.thickness, config.physics)

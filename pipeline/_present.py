@@ -16,6 +16,7 @@ abort, which deletes the partial outputs. A child whose parent disappears aborts
 from __future__ import annotations
 
 import contextlib
+import importlib
 import math
 import multiprocessing
 import os
@@ -154,10 +155,21 @@ def _child(conn) -> None:
 
     threadpool_limits(limits=1, user_api="blas")
     parent = os.getppid()
+    # The heavy imports (pyrender alone is most of a second) start before the spec comes:
+    # the parent starts this process first thing and sends the spec once it has probed the
+    # video and loaded the character. They run in a thread so that the spec is read at
+    # once (a spec larger than the pipe's buffer would hold the parent up until then).
+    preload = threading.Thread(target=lambda: [importlib.import_module(m) for m in ("cv2", "av", "pyrender", "render")])
+    preload.start()
     try:
-        presenter = Presenter(conn.recv())
+        spec = conn.recv()
     except (EOFError, OSError):
         return
+    finally:
+        preload.join()
+    if isinstance(spec, str):  # "abort": the parent failed before it had a spec to send
+        return
+    presenter = Presenter(spec)
 
     def open_render():
         presenter.open_render()
@@ -209,13 +221,13 @@ def _portable(exc: BaseException) -> BaseException:
 
 class PresenterProcess:
     """The parent's side: starts the child (``python -m pipeline._present``, in a session of
-    its own so that Ctrl-C reaches only the parent), sends shots (at most ``depth`` in
-    flight), collects acknowledgements.
+    its own so that Ctrl-C reaches only the parent), sends it the spec (now, or later by
+    :meth:`start`) and shots (at most ``depth`` in flight), collects acknowledgements.
 
     ``stop`` is an event the caller sets to give up waiting (the pipeline stopping).
     """
 
-    def __init__(self, spec: PresentSpec, depth: int = 6):
+    def __init__(self, spec: PresentSpec | None = None, depth: int = 6):
         self._conn, theirs = multiprocessing.Pipe(duplex=True)
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[1])  # where the packages are, however physrig was started
@@ -228,10 +240,8 @@ class PresenterProcess:
                                          pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
-        try:
-            self._conn.send(spec)
-        except OSError as exc:
-            raise PhysrigError(f"could not start the render process ({exc})") from None
+        if spec is not None:
+            self.start(spec)
         self._slots = threading.Semaphore(depth)
         self.stop = threading.Event()
         self.busy = {"render": 0.0, "encode": 0.0}
@@ -239,6 +249,13 @@ class PresenterProcess:
         self.usage = {"peak_mb": math.nan, "cpu_s": math.nan}
         self._ready = False
         self._closed = False
+
+    def start(self, spec: PresentSpec) -> None:
+        """Send the child what to render and write (it imports its libraries meanwhile)."""
+        try:
+            self._conn.send(spec)
+        except OSError as exc:
+            raise PhysrigError(f"could not start the render process ({exc})") from None
 
     def _receive(self, timeout: float | None = None):
         """The child's next message; raises the child's error (a StageError naming its stage)."""

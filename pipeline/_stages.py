@@ -213,7 +213,12 @@ class Pipeline:
         try:
             for stage in self.stages:
                 if stage.setup is not None:
-                    stage.setup()
+                    try:
+                        stage.setup()
+                    except StageError:
+                        raise
+                    except Exception as exc:  # named as run() names it
+                        raise StageError(stage.name, exc) from None
             timed(0, self.stages[0].work(None))
             for k, stage in enumerate(self.stages):
                 if stage.flush is not None:
