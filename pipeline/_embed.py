@@ -161,26 +161,28 @@ def cached_embedding(rig, directory: Path | None):
     model and the recipe, so a changed rig or model is embedded anew. A damaged entry is
     rebuilt; an entry is written whole or not at all."""
     import hashlib
+    import zipfile
 
     from physrig._io import atomic_output
     from physrig._paths import face_model_dir
     from rig import LandmarkEmbedding
 
-    if directory is None:
+    model = face_model_dir() / "face_landmarks_detector.onnx"
+    if directory is None or not model.is_file():  # (without the model, build_embedding says what is missing)
         return build_embedding(rig)[0]
     h = hashlib.sha256(f"embedding {EMBEDDING_RECIPE}".encode())
     for array in (rig.neutral, rig.faces, rig.deltas, rig.face_part):
         h.update(np.ascontiguousarray(array).tobytes())
     h.update(json.dumps([list(rig.names), list(rig.part_names)]).encode())
-    h.update((face_model_dir() / "face_landmarks_detector.onnx").read_bytes())
+    h.update(model.read_bytes())
     path = Path(directory) / f"embedding-{h.hexdigest()[:24]}.npz"
     if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as z:
-                hit = LandmarkEmbedding.from_arrays(z)
-            if hit is not None and len(hit.triangle) == len(hit.bary):
+                hit = LandmarkEmbedding.from_arrays(z)  # checks its arrays' shapes
+            if hit is not None:
                 return hit
-        except (OSError, ValueError, KeyError, EOFError):
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # damaged: built again below
     embedding = build_embedding(rig)[0]
     with atomic_output(path, "embedding cache") as tmp, open(tmp, "wb") as fh:

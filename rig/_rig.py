@@ -63,8 +63,8 @@ class LandmarkEmbedding:
         pitch towards +Y) on which ``view_offsets`` was measured.
     view_offsets : ndarray, float64, (A, B, L, 3), or None
         Rig space, metres: where the tracker puts each landmark of the neutral face, less
-        its surface point, seen from each direction of the grid (bilinear in between,
-        held at the grid's edge beyond it).
+        its surface point, seen from each direction of the grid (a Catmull-Rom spline in
+        between, held at the grid's edge beyond it).
     motion : ndarray, float64, (L, 3, K), or None
         Each landmark's motion per unit of each blendshape weight as the tracker sees it
         (rig space, metres; the depth component is the surface's). None: the surface
@@ -82,6 +82,18 @@ class LandmarkEmbedding:
 
     #: The optional arrays, as named in a rig file (``landmark_<name>``).
     OPTIONAL = ("contour", "view_yaw", "view_pitch", "view_offsets", "motion")
+
+    def __post_init__(self):
+        L = len(self.triangle)
+        if self.bary.shape != (L, 3) or self.mask.shape != (L,) or (self.contour is not None and len(self.contour) != L):
+            raise ValueError(f"the landmark embedding's arrays disagree on the landmark count ({L})")
+        if self.view_offsets is not None:
+            yaw, pitch = self.view_yaw, self.view_pitch
+            if yaw is None or pitch is None or len(yaw) < 2 or len(pitch) < 2 or (np.diff(yaw) <= 0).any() \
+                    or (np.diff(pitch) <= 0).any() or self.view_offsets.shape != (len(yaw), len(pitch), L, 3):
+                raise ValueError("the landmark embedding's view grid is damaged")
+        if self.motion is not None and self.motion.shape[:2] != (L, 3):
+            raise ValueError("the landmark embedding's motion has the wrong shape")
 
     def points(self, V: np.ndarray, F: np.ndarray) -> np.ndarray:
         """The landmarks' surface points (L, 3) on the mesh ``V`` (n, 3) / ``F`` (m, 3)."""

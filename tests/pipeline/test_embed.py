@@ -122,3 +122,21 @@ def test_a_rig_that_is_no_face_is_refused():
     blob = Rig(V * 0.1, np.zeros((0, len(V), 3)), [], F)
     with pytest.raises(NoFaceError, match="found the rig's face in [01] of"):
         build_embedding(blob)
+
+
+def test_the_embedding_cache_is_trusted_only_when_whole(default_rig, tmp_path):
+    from pipeline._embed import cached_embedding
+
+    first = cached_embedding(default_rig, tmp_path)
+    (entry,) = tmp_path.glob("embedding-*.npz")
+    again = cached_embedding(default_rig, tmp_path)  # read back, not rebuilt
+    np.testing.assert_array_equal(again.view_offsets, first.view_offsets)
+    assert entry.stat().st_mtime_ns == next(tmp_path.glob("embedding-*.npz")).stat().st_mtime_ns
+    entry.write_bytes(entry.read_bytes()[:1000])  # an interrupted copy, say
+    rebuilt = cached_embedding(default_rig, tmp_path)
+    # (two builds are not bit-exact: measured, a few of the 478 points differ by up to 0.2 mm)
+    np.testing.assert_allclose(rebuilt.points(default_rig.neutral, default_rig.faces),
+                               first.points(default_rig.neutral, default_rig.faces), atol=5e-4)
+    assert [p.name for p in tmp_path.iterdir()] == [entry.name]  # whole again, nothing partial beside it
+    with np.load(entry) as z:
+        assert "landmark_view_offsets" in z.files

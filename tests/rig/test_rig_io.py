@@ -62,6 +62,26 @@ def test_missing_and_corrupt_rig_files(tmp_path):
         load_rig(truncated)
 
 
+def test_a_damaged_landmark_model_in_a_rig_file_is_refused(tmp_path):
+    from dataclasses import replace
+
+    from rig import LandmarkEmbedding
+
+    rig = tetra_rig()
+    L = 3
+    embedding = LandmarkEmbedding(np.zeros(L, np.int64), np.full((L, 3), 1 / 3), np.ones(L, bool),
+                                  view_yaw=np.array([-20.0, 0.0, 20.0]), view_pitch=np.array([-10.0, 10.0]),
+                                  view_offsets=np.zeros((3, 2, L, 3)))
+    save_rig(tmp_path / "r.npz", replace(rig, embedding=embedding))
+    with np.load(tmp_path / "r.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    np.testing.assert_array_equal(load_rig(tmp_path / "r.npz").embedding.view_offsets, embedding.view_offsets)
+    arrays["landmark_view_offsets"] = np.zeros((3, 3, L, 3))  # a grid of 3 x 2 directions, offsets for 3 x 3
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(RigFormatError, match="cannot read rig file.*view grid is damaged"):
+        load_rig(tmp_path / "bad.npz")
+
+
 def test_rig_rejects_mismatched_arrays():
     rig = tetra_rig()
     with pytest.raises(RigFormatError, match="shape"):
