@@ -252,7 +252,7 @@ class SubspaceFitter:
             self._views = emb.view_table(sel)
         B, base, views = self._B, self._base_sel, self._views
         lsel = l[sel]
-        sw = np.repeat(self.point_weight[sel], 2)
+        sw32 = np.repeat(self.point_weight[sel], 2).astype(np.float32)
         prior = np.zeros(6 + K_w)
         prior[6:] = opts.l2 + (opts.temporal if prev is not None else 0.0)
         target = np.zeros(6 + K_w)
@@ -294,10 +294,13 @@ class SubspaceFitter:
             r = ((u - lsel) / scale).reshape(-1)
             # Linear residual in x = [omega, dt, a_new]: J_pose x_pose + J_a a_new + (r - J_a a).
             c = r - J[:, 6:] @ a
-            Jw = J * sw[:, None]
-            H = Jw.T @ J
+            # JᵀWJ, most of a step's time, in single precision (a quarter faster; its rounding,
+            # ~1e-7 of H, is far below the priors it is added to).
+            J32 = J.astype(np.float32)
+            Jw = J32 * sw32[:, None]
+            H = (Jw.T @ J32).astype(np.float64)
             H[diag, diag] += prior
-            g = target - Jw.T @ c
+            g = target - (Jw.T @ c.astype(np.float32))
             x0[6:] = a
             x = bounded_qp(H, g, x0, self._lo, self._hi)
             R = _rotation(x[:3]) @ R
