@@ -147,7 +147,9 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("embed", formatter_class=fmt, help="find where the tracker's landmarks lie on a rig",
                        description="Render the rig's neutral from several views, track the face in each render, "
                                    "back-project the 478 landmarks onto the surface and combine the views: the "
-                                   "landmark embedding the fit needs. Written with the rig.")
+                                   "landmark embedding the fit needs. Then measure how the tracker's landmarks "
+                                   "slide as the head turns (25 views) and move with each shape (one render "
+                                   "each): the fit models both. Written with the rig (about 10 s).")
     e.add_argument("--rig", type=Path, default=None, help="rig file (.npz or .glb) (default: the built-in head)%(default).0s")
     e.add_argument("-o", "--output", type=Path, default=Path("out/rig_embedded.npz"), help="the rig file to write")
     e.add_argument("--override", type=Path, default=None, metavar="JSON",
@@ -310,8 +312,12 @@ def _cmd_embed(args) -> int:
     if args.override is not None:
         embedding = apply_overrides(embedding, rig, args.override)
     save_rig(args.output, replace(rig, embedding=embedding))
+    model = ""
+    if embedding.view_offsets is not None:
+        model = (f"; the tracker's sliding measured from {embedding.view_offsets.shape[0] * embedding.view_offsets.shape[1]}"
+                 f" directions and its motion for {len(rig.names)} shapes")
     print(f"wrote {args.output}: {int(embedding.mask.sum())} of {len(embedding.mask)} landmarks embedded from "
-          f"{report.views} views (median spread between views {1000 * float(np.nanmedian(report.spread)):.2f} mm)")
+          f"{report.views} views (median spread between views {1000 * float(np.nanmedian(report.spread)):.2f} mm){model}")
     return 0
 
 
