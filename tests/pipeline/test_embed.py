@@ -140,3 +140,17 @@ def test_the_embedding_cache_is_trusted_only_when_whole(default_rig, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [entry.name]  # whole again, nothing partial beside it
     with np.load(entry) as z:
         assert "landmark_view_offsets" in z.files
+
+
+def test_embed_command_writes_the_rig_with_its_tracker_model(physrig, tmp_path):
+    from tests.conftest import assert_clean_failure
+
+    out = tmp_path / "embedded.npz"
+    proc = physrig("embed", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "478 of 478 landmarks" in proc.stdout and "25 directions" in proc.stdout
+    embedding = load_rig(out).embedding
+    assert embedding.view_offsets.shape == (5, 5, 478, 3) and embedding.motion.shape == (478, 3, 52)
+    assert_clean_failure(physrig("embed", "--rig", tmp_path / "missing.npz", "-o", tmp_path / "x.npz"),
+                         "rig file not found")
+    assert not (tmp_path / "x.npz").exists()
