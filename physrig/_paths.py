@@ -15,3 +15,9 @@ def cache_home() -> Path:
 def face_model_dir() -> Path:
     """The folder of the face detector and landmark models (built by ``physrig assets``)."""
     return cache_home() / "face_landmarker"
+
+
+def face_models_fingerprint() -> str:
+    """The face models' manifest (their SHA-256s and recipe), for cache keys; "" if not built."""
+    manifest = face_model_dir() / "manifest.json"
+    return manifest.read_text() if manifest.is_file() else ""

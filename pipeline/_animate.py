@@ -364,7 +364,7 @@ def _cached_embedding(cache: _Cache):
     from pipeline._synth import ensure_embedding
     from rig import load_rig
 
-    return ensure_embedding(load_rig(default_rig_path()), True if cache.directory is not None else None)
+    return ensure_embedding(load_rig(default_rig_path()), keep=cache.directory is not None)
 
 
 def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, started: float | None = None) -> dict:
@@ -377,7 +377,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     import cv2
 
     from physrig._io import atomic_output, check_writable
-    from physrig._paths import cache_home, face_model_dir
+    from physrig._paths import cache_home, face_models_fingerprint
     from pipeline._assets import default_rig_path
     from pipeline._export import quaternion_xyzw
     from pipeline._solve import OnlineSolver, Performance, write_live_link_csv
@@ -436,7 +436,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
         timings["setup_s"] = time.perf_counter() - clock
 
         # The track and the solve, from the cache when this video was seen with these settings.
-        models = (face_model_dir() / "manifest.json").read_text() if (face_model_dir() / "manifest.json").is_file() else ""
+        models = face_models_fingerprint()
         # One thread, not spinning, for the models and the encoder: the stages run side by side
         # and fill the cores themselves; one thread apiece costs the least CPU time per frame.
         tracker_options = FaceTrackerOptions(threads=1, spin=False)

@@ -157,24 +157,23 @@ EMBEDDING_RECIPE = 2
 
 def cached_embedding(rig, directory: Path | None):
     """``build_embedding(rig)``'s embedding, kept in ``directory`` (None: not kept) as
-    ``embedding-<key>.npz``; the key hashes the rig's mesh and blendshapes, the landmark
-    model and the recipe, so a changed rig or model is embedded anew. A damaged entry is
+    ``embedding-<key>.npz``; the key hashes the rig's mesh and blendshapes, the face
+    models' manifest and the recipe, so a changed rig or model is embedded anew. A damaged entry is
     rebuilt; an entry is written whole or not at all."""
     import hashlib
     import zipfile
 
     from physrig._io import atomic_output
-    from physrig._paths import face_model_dir
+    from physrig._paths import face_models_fingerprint
     from rig import LandmarkEmbedding
 
-    model = face_model_dir() / "face_landmarks_detector.onnx"
-    if directory is None or not model.is_file():  # (without the model, build_embedding says what is missing)
+    models = face_models_fingerprint()
+    if directory is None or not models:  # (without the models, build_embedding says what is missing)
         return build_embedding(rig)[0]
     h = hashlib.sha256(f"embedding {EMBEDDING_RECIPE}".encode())
     for array in (rig.neutral, rig.faces, rig.deltas, rig.face_part):
         h.update(np.ascontiguousarray(array).tobytes())
-    h.update(json.dumps([list(rig.names), list(rig.part_names)]).encode())
-    h.update(model.read_bytes())
+    h.update(json.dumps([list(rig.names), list(rig.part_names), models]).encode())
     path = Path(directory) / f"embedding-{h.hexdigest()[:24]}.npz"
     if path.is_file():
         try:

@@ -221,13 +221,13 @@ def _portable(exc: BaseException) -> BaseException:
 
 class PresenterProcess:
     """The parent's side: starts the child (``python -m pipeline._present``, in a session of
-    its own so that Ctrl-C reaches only the parent), sends it the spec (now, or later by
-    :meth:`start`) and shots (at most ``depth`` in flight), collects acknowledgements.
+    its own so that Ctrl-C reaches only the parent), sends it the spec (:meth:`start`,
+    once the parent has one) and shots (at most ``depth`` in flight), collects acknowledgements.
 
     ``stop`` is an event the caller sets to give up waiting (the pipeline stopping).
     """
 
-    def __init__(self, spec: PresentSpec | None = None, depth: int = 6):
+    def __init__(self, depth: int = 6):
         self._conn, theirs = multiprocessing.Pipe(duplex=True)
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[1])  # where the packages are, however physrig was started
@@ -240,8 +240,6 @@ class PresenterProcess:
                                          pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
-        if spec is not None:
-            self.start(spec)
         self._slots = threading.Semaphore(depth)
         self.stop = threading.Event()
         self.busy = {"render": 0.0, "encode": 0.0}

@@ -125,17 +125,16 @@ def camera_from_world(camera) -> np.ndarray:
     return M
 
 
-def ensure_embedding(rig, cache: Path | None | bool = True):
+def ensure_embedding(rig, keep: bool = True):
     """``rig`` with a landmark embedding (built automatically when it has none from
-    renders and tracking, ~8 s, kept in ``$PHYSRIG_HOME/embeddings``, or in the folder
-    ``cache``; ``cache=None``: built, not kept)."""
+    renders and tracking, ~8 s, and kept in ``$PHYSRIG_HOME/embeddings`` unless ``keep``
+    is False)."""
     if rig.embedding is not None:
         return rig
     from physrig._paths import cache_home
     from pipeline._embed import cached_embedding
 
-    directory = cache_home() / "embeddings" if cache is True else cache
-    return replace(rig, embedding=cached_embedding(rig, directory))
+    return replace(rig, embedding=cached_embedding(rig, cache_home() / "embeddings" if keep else None))
 
 
 def run_synth(config: SynthConfig) -> Path:
