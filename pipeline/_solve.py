@@ -130,8 +130,7 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
 
     from rig import FitOptions, SubspaceFitter
 
-    # A prior of 1e6 face sizes per unit weight: the fit moves the pose alone.
-    fitter = SubspaceFitter(rig, K, FitOptions(l2=1e6, first_iterations=10))
+    fitter = SubspaceFitter(rig, K, FitOptions(pose_only=True, first_iterations=10))
     Kinv = np.linalg.inv(K)
     acc = np.zeros_like(fitter.base)
     count = np.zeros(len(fitter.base))

@@ -114,6 +114,9 @@ class FitOptions:
         Gauss-Newton steps a frame, warm-started from the previous frame.
     first_iterations : int
         Steps on a frame that follows no fitted frame.
+    pose_only : bool
+        Hold the weights where they start (0 on a frame that follows no fitted frame) and
+        fit the head pose alone (the actor calibration, on neutral frames).
     """
 
     l2: float = 1e-2
@@ -121,6 +124,7 @@ class FitOptions:
     contour_weight: float = 0.1
     iterations: int = 1
     first_iterations: int = 6
+    pose_only: bool = False
 
 
 @dataclass
@@ -245,6 +249,7 @@ class SubspaceFitter:
             a, R, t = prev.weights.copy(), prev.R, prev.t
             steps = opts.iterations if steps is None else steps
         fx, fy = self.K[0, 0], self.K[1, 1]
+        n_var = 6 if opts.pose_only else 6 + K_w
         key = sel.tobytes()
         emb = self.embedding
         if getattr(self, "_sel_key", None) != key:  # the usable landmarks rarely change
@@ -280,18 +285,25 @@ class SubspaceFitter:
             JR = np.empty((n, 2, 3))  # d(pixel)/d(rig point) = d(pixel)/d(camera point) R
             JR[:, 0] = kx[:, None] * R[0] + ex[:, None] * R[2]
             JR[:, 1] = ky[:, None] * R[1] + ey[:, None] * R[2]
-            J = np.empty((n, 2, 6 + K_w))
+            J = np.empty((n, 2, n_var))
             J[:, 0, 0], J[:, 0, 1], J[:, 0, 2] = ex * py, kx * pz - ex * px, -kx * py
             J[:, 1, 0], J[:, 1, 1], J[:, 1, 2] = -ky * pz + ey * py, -ey * px, ky * px
             J[:, 0, 3], J[:, 0, 4], J[:, 0, 5] = kx, 0.0, ex
             J[:, 1, 3], J[:, 1, 4], J[:, 1, 5] = 0.0, ky, ey
-            J[:, :, 6:] = JR @ B
+            if not opts.pose_only:
+                J[:, :, 6:] = JR @ B
             if d_off is not None:  # the pose moves the camera's centre c = -Rᵀt: dc/dω = -Rᵀ[t]×, dc/dt = -Rᵀ
                 d_pose = d_angles @ np.hstack([-R.T @ _skew(t), -R.T])  # (2, 6): yaw and pitch
                 J[:, :, :6] += (JR @ d_off) @ d_pose
-            J = J.reshape(-1, 6 + K_w)
+            J = J.reshape(-1, n_var)
             J *= 1.0 / scale
             r = ((u - lsel) / scale).reshape(-1)
+            if opts.pose_only:  # Gauss-Newton on the pose: a 6 x 6 system
+                Jw = J * np.repeat(self.point_weight[sel], 2)[:, None]
+                x = np.linalg.solve(Jw.T @ J + 1e-12 * np.eye(6), -(Jw.T @ r))
+                R = _rotation(x[:3]) @ R
+                t = t + x[3:6]
+                continue
             # Linear residual in x = [omega, dt, a_new]: J_pose x_pose + J_a a_new + (r - J_a a).
             c = r - J[:, 6:] @ a
             # JᵀWJ, most of a step's time, in single precision (a quarter faster; its rounding,

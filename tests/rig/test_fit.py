@@ -96,3 +96,23 @@ def test_options_are_honoured(synthetic):
     strong = SubspaceFitter(rig, truth["K"], FitOptions(l2=10.0)).fit(truth["landmarks"][20])
     weak = SubspaceFitter(rig, truth["K"], FitOptions(l2=1e-4)).fit(truth["landmarks"][20])
     assert strong.weights.sum() < 0.5 * weak.weights.sum()  # a strong prior holds the weights down
+
+
+def test_pose_only_fits_the_pose_and_holds_the_weights(synthetic):
+    """The actor calibration's fit: on exact landmarks of the tracker model's neutral, seen
+    from the performance's head poses, each frame from a cold start (EPnP), the pose is
+    found (exact data: well under a tenth of a degree, under a millimetre) and the weights
+    stay exactly 0."""
+    _, truth, rig = synthetic
+    K = truth["K"]
+    fitter = SubspaceFitter(rig, K, FitOptions(pose_only=True, first_iterations=10))
+    zero = np.zeros(fitter.n_weights)
+    for k in range(0, len(truth["weights"]), 5):
+        M = truth["pose_camera"][k]
+        X = fitter.model_points(zero, M[:3, :3], M[:3, 3]) @ M[:3, :3].T + M[:3, 3]
+        fitter.reset()
+        r = fitter.fit(X[:, :2] / X[:, 2:] * K[0, 0] + K[:2, 2])
+        assert np.array_equal(r.weights, zero)
+        assert rotation_error_deg(r.R, M[:3, :3]) <= 0.05
+        assert np.linalg.norm(r.t - M[:3, 3]) <= 1e-3
+        assert r.residual <= 0.05
