@@ -125,7 +125,10 @@ class Presenter:
 
         s = self.spec
         # One x264 thread: the other stages fill the cores; one thread costs the least CPU.
-        self._writers["mp4"] = Mp4Writer(s.video, s.fps, s.size[0], s.size[1], crf=20, preset="superfast", threads=1)
+        # "ultrafast": 3.8-5.0 against 8.1-9.9 ms of CPU a 1280x480 frame for "superfast", at
+        # the same quality (PSNR 40.4 against 40.0 dB at CRF 20) in 1.7x the bytes; the whole
+        # command 7% faster on 2 cores (three alternated runs of a 10-s clip).
+        self._writers["mp4"] = Mp4Writer(s.video, s.fps, s.size[0], s.size[1], crf=20, preset="ultrafast", threads=1)
         if s.pc2 is not None:
             self._writers["pc2"] = Pc2Writer(s.pc2, len(s.order), s.fps)
 
