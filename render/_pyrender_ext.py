@@ -16,6 +16,11 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
 4. :func:`update_vertices` rewrites a primitive's vertex buffer with ``glBufferSubData``:
    pyrender uploads buffers once, so assigning ``primitive.positions`` later has no
    effect on what is drawn.
+5. Lights in a fixed order (:class:`Scene`): pyrender keeps a scene's lights in a set and
+   binds them in its iteration order, which follows the nodes' memory addresses; the
+   shader then sums the lights in another order in each renderer, and a few pixels a
+   frame came out one level apart (which the landmark model turned into 0.2 px, and two
+   builds of a landmark embedding into 0.2-0.6 mm).
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import pyrender
 from OpenGL import GL
 from pyrender.shader_program import ShaderProgram, ShaderProgramCache
 
-__all__ = ["pyrender", "OffscreenRenderer", "update_vertices", "vertex_layout"]
+__all__ = ["pyrender", "OffscreenRenderer", "Scene", "update_vertices", "vertex_layout"]
 
 
 #: physrig's own shaders, used in place of pyrender's of the same name (render/shaders).
@@ -60,6 +65,20 @@ class _StableProgramCache(ShaderProgramCache):
                                     defines=defines or {})
             self._program_cache[key] = program  # deleted by clear()
         return program
+
+
+class Scene(pyrender.Scene):
+    """pyrender's scene, its lights bound in the order they were added (see the module's notes)."""
+
+    def add_node(self, node, parent_node=None):
+        super().add_node(node, parent_node=parent_node)
+        order = self.__dict__.setdefault("_added", {})
+        order.setdefault(node, len(order))
+
+    @property
+    def light_nodes(self):
+        order = self.__dict__.get("_added", {})
+        return sorted(super().light_nodes, key=lambda n: order.get(n, len(order)))
 
 
 class _Renderer(pyrender.Renderer):

@@ -235,7 +235,7 @@ class FaceRenderer:
             )
             primitives.append(prim)
             self._parts.append((ids, prim))
-        self._scene = pr.Scene(bg_color=(*options.background, 1.0), ambient_light=(0.12, 0.12, 0.12))
+        self._scene = ext.Scene(bg_color=(*options.background, 1.0), ambient_light=(0.12, 0.12, 0.12))
         self._node = self._scene.add(pr.Mesh(primitives=primitives))
         cam = pr.PerspectiveCamera(yfov=self.camera.yfov, aspectRatio=options.width / options.height, znear=0.05, zfar=10.0)
         self._scene.add(cam, pose=self.camera.pose)

@@ -133,8 +133,9 @@ def test_the_embedding_cache_is_trusted_only_when_whole(default_rig, tmp_path):
     np.testing.assert_array_equal(again.view_offsets, first.view_offsets)
     assert entry.stat().st_mtime_ns == next(tmp_path.glob("embedding-*.npz")).stat().st_mtime_ns
     entry.write_bytes(entry.read_bytes()[:1000])  # an interrupted copy, say
-    rebuilt = cached_embedding(default_rig, tmp_path)  # (two builds are not bit-exact: not compared)
-    assert rebuilt.mask.all() and rebuilt.view_offsets is not None
+    rebuilt = cached_embedding(default_rig, tmp_path)
+    for name in ("triangle", "bary", "mask", "view_offsets", "motion"):  # two builds are the same, bit for bit
+        np.testing.assert_array_equal(getattr(rebuilt, name), getattr(first, name))
     assert [p.name for p in tmp_path.iterdir()] == [entry.name]  # whole again, nothing partial beside it
     read = cached_embedding(default_rig, tmp_path)
     for name in ("triangle", "bary", "view_offsets", "motion"):

@@ -112,6 +112,22 @@ def main() -> None:
         bg = res.color[0, 0].astype(int)
         blended = (res.depth == 0) & (np.abs(res.color.astype(int) - bg).sum(axis=2) > 6)
         out["aa_blended"][str(samples)] = int(blended.sum())
+    # Repeatability: the same frames from three renderers of one process, one after the other
+    # (the landmark embedding renders with a renderer of its own each time it is built).
+    import hashlib
+
+    from pipeline._poses import view_pose
+
+    views = [view_pose(yaw, pitch) for yaw in (-20.0, 0.0, 20.0) for pitch in (-8.0, 0.0, 8.0)]
+    smile = rig.evaluate(np.eye(52)[rig.index("mouthSmileLeft")])
+    out["repeat_digests"] = []
+    for _ in range(3):
+        with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(w, h)) as r:
+            digest = hashlib.sha256()
+            for pose in views:
+                for V in (rig.neutral, smile):
+                    digest.update(r.render(V, pose).color.tobytes())
+        out["repeat_digests"].append(digest.hexdigest())
     if args.frames:  # memory over many frames of a deforming, turning head
         with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(w, h)) as r:
             poses = head_turn(args.frames, 30.0, 10.0)

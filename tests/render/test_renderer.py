@@ -72,3 +72,10 @@ def test_antialiasing_is_a_choice(probe):
         assert blended["4"] > 50  # 4x MSAA blends the silhouette's edge
     else:
         assert blended["4"] == 0  # OSMesa draws without framebuffers: no MSAA, as documented
+
+
+def test_renderers_of_one_process_draw_identical_frames(probe):
+    # 18 frames (9 views, neutral and a smile) from three renderers in turn, bit for bit:
+    # what makes two builds of a landmark embedding the same (llvmpipe's rasterizer
+    # threads had left a pixel or two a level apart between contexts).
+    assert len(set(probe["repeat_digests"])) == 1, probe["repeat_digests"]
