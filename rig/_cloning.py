@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.interpolate import RBFInterpolator
 from scipy.sparse.linalg import splu
 
 from physrig import CorrespondenceError
@@ -193,6 +192,8 @@ def rbf_warp(source: np.ndarray, target: np.ndarray, options: CloneOptions = Clo
     """
     check_correspondences(source, target)
     try:
+        from scipy.interpolate import RBFInterpolator  # here: its import (with scipy.optimize) costs every command 0.1-0.16 s
+
         rbf = RBFInterpolator(np.asarray(source, float), np.asarray(target, float) - source,
                               kernel=options.kernel, epsilon=options.epsilon, degree=1)
     except (ValueError, np.linalg.LinAlgError) as exc:
