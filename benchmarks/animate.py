@@ -81,7 +81,22 @@ def main() -> None:
                   f"real-time factor {statistics.median(r['duration_s'] / w for w, r in rs):.2f}")
         seq = statistics.median(w for w, _ in results["sequential"])
         con = statistics.median(w for w, _ in results["concurrent"])
-        print(f"concurrent / sequential wall time: {con / seq:.2f}\n", flush=True)
+        print(f"concurrent / sequential wall time: {con / seq:.2f}")
+        # What bounds the factor: the sequential costs split between the two processes, on
+        # cores = os.cpu_count(), plus the concurrent run's time outside the stages.
+        cost = {n: statistics.median(r["stages"][n]["ms_per_frame"] for _, r in results["sequential"]) for n in stages}
+        picture = sum(cost.get(n, 0.0) for n in ("render", "encode"))
+        main_work = sum(cost.values()) - picture
+        cores = os.cpu_count() or 1
+        per_frame = max(main_work, picture, sum(cost.values()) / cores)
+        frames = results["sequential"][0][1]["frames"]
+        outside = statistics.median(r["wall_s"] - r["pipeline_s"] for _, r in results["concurrent"])
+        best = per_frame * frames / 1000 + outside
+        budget = 1000 * seconds / frames
+        print(f"bound: the stages cost {sum(cost.values()):.1f} ms of CPU a frame (main process {main_work:.1f}, "
+              f"render process {picture:.1f}); on {cores} cores at best {per_frame:.1f} ms a frame against the "
+              f"clip's {budget:.1f}, plus {outside:.2f} s outside the stages: wall >= {best:.2f} s, real-time factor "
+              f"<= {seconds / best:.2f}\n", flush=True)
     shutil.rmtree(work, ignore_errors=True)
 
 
