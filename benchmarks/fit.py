@@ -29,7 +29,7 @@ from scipy.optimize import least_squares
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=3.0)
-    ap.add_argument("--baseline-frames", type=int, default=12, help="frames the (slow) baseline fits")
+    ap.add_argument("--baseline-frames", type=int, default=12, help="frames the (slow) baseline fits (at least 1)")
     args = ap.parse_args()
     from pipeline import default_rig_path
     from pipeline._solve import observable_shapes
@@ -75,7 +75,7 @@ def main() -> None:
     sw = np.sqrt(np.repeat(fitter.point_weight[sel], 2))
     theirs_t, theirs_w, theirs_r = [], [], []
     x = None
-    n_base = min(args.baseline_frames, len(L))
+    n_base = max(1, min(args.baseline_frames, len(L)))
     for k, l in enumerate(L[:n_base]):
         prev_a = None if x is None else x[6:].copy()
         if x is None:
@@ -102,7 +102,8 @@ def main() -> None:
 
     W = truth["weights"]
     mae = lambda est: float(np.abs(np.asarray(est) - W[: len(est)])[:, obs].mean())  # noqa: E731
-    a, b = statistics.median(ours_t[1:]) * 1000, statistics.median(theirs_t[1:]) * 1000
+    # (the first frame of each is left out: it starts from EPnP / a cold cache)
+    a, b = statistics.median(ours_t[1:]) * 1000, statistics.median(theirs_t[1:] or theirs_t) * 1000
     print(f"fit benchmark: {len(L)} frames, {len(rig.names)} shapes, {int(sel.sum())} landmarks, {os.cpu_count()} cores")
     print(f"physrig SubspaceFitter: {a:8.3f} ms/frame, weights MAE {mae(ours_w):.4f} (first {n_base} frames: "
           f"{mae(ours_w[:n_base]):.4f}), rotation error max {max(ours_r):.3f} deg")
