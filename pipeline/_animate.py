@@ -357,14 +357,15 @@ def _stage(name: str):
         raise named_error(StageError(name, exc)) from None
 
 
-def _cached_embedding(cache: _Cache):
+def _cached_embedding():
     """The default head with its landmark embedding, built once (renders + tracker, ~8 s)
-    and kept where every command keeps it (not kept when the cache is off)."""
+    and kept where every command keeps it, by content: ``--no-cache`` concerns the stage
+    results only (with it, every run had built the embedding again)."""
     from pipeline._assets import default_rig_path
     from pipeline._synth import ensure_embedding
     from rig import load_rig
 
-    return ensure_embedding(load_rig(default_rig_path()), keep=cache.directory is not None)
+    return ensure_embedding(load_rig(default_rig_path()))
 
 
 def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, started: float | None = None) -> dict:
@@ -413,7 +414,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
                 first = next(iter(probe))  # the upright size (a phone video's rotation applied)
                 height, width = first.rgb.shape[:2]
             audio = _has_audio(video)
-        source = _cached_embedding(cache)
+        source = _cached_embedding()
         with _stage("character"):
             character = load_character(config.character, source, cache)
 

@@ -221,7 +221,8 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
                     help="seconds of neutral face for the calibration (default: the least expressive second of the first two)%(default).0s")
     an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
-    an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache")
+    an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache (tracks, solves, "
+                    "clones; the landmark embedding is kept as every command keeps it)")
     an.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0, help="MSAA samples under EGL")
     an.add_argument("--sequential", action="store_true",
                     help="run the stages one after another in one thread (the benchmark's baseline; slower)")
