@@ -359,8 +359,8 @@ def _stage(name: str):
 
 def _cached_embedding():
     """The default head with its landmark embedding, built once (renders + tracker, ~8 s)
-    and kept where every command keeps it, by content: ``--no-cache`` concerns the stage
-    results only (with it, every run had built the embedding again)."""
+    and kept where every command keeps it, by content (``--no-cache`` concerns the stage
+    results only)."""
     from pipeline._assets import default_rig_path
     from pipeline._synth import ensure_embedding
     from rig import load_rig

@@ -76,6 +76,6 @@ def test_antialiasing_is_a_choice(probe):
 
 def test_renderers_of_one_process_draw_identical_frames(probe):
     # 18 frames (9 views, neutral and a smile) from three renderers in turn, bit for bit:
-    # what makes two builds of a landmark embedding the same (llvmpipe's rasterizer
-    # threads had left a pixel or two a level apart between contexts).
+    # what makes two builds of a landmark embedding the same (pyrender's lights, bound in
+    # a set's order, had left a pixel or two a frame one level apart between renderers).
     assert len(set(probe["repeat_digests"])) == 1, probe["repeat_digests"]
