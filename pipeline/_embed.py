@@ -155,8 +155,8 @@ def _measure_responses(embedding, rig, renderer, track):
 EMBEDDING_RECIPE = 2
 
 
-def cached_embedding(rig, directory: Path | None):
-    """``build_embedding(rig)``'s embedding, kept in ``directory`` (None: not kept) as
+def cached_embedding(rig, directory: Path):
+    """``build_embedding(rig)``'s embedding, kept in ``directory`` as
     ``embedding-<key>.npz``; the key hashes the rig's mesh and blendshapes, the face
     models' manifest and the recipe, so a changed rig or model is embedded anew. A damaged entry is
     rebuilt; an entry is written whole or not at all."""
@@ -168,7 +168,7 @@ def cached_embedding(rig, directory: Path | None):
     from rig import LandmarkEmbedding
 
     models = face_models_fingerprint()
-    if directory is None or not models:  # (without the models, build_embedding says what is missing)
+    if not models:  # (without the models, build_embedding says what is missing)
         return build_embedding(rig)[0]
     h = hashlib.sha256(f"embedding {EMBEDDING_RECIPE}".encode())
     for array in (rig.neutral, rig.faces, rig.deltas, rig.face_part):

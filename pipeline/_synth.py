@@ -125,16 +125,15 @@ def camera_from_world(camera) -> np.ndarray:
     return M
 
 
-def ensure_embedding(rig, keep: bool = True):
+def ensure_embedding(rig):
     """``rig`` with a landmark embedding (built automatically when it has none from
-    renders and tracking, ~8 s, and kept in ``$PHYSRIG_HOME/embeddings`` unless ``keep``
-    is False)."""
+    renders and tracking, ~8 s, and kept in ``$PHYSRIG_HOME/embeddings``)."""
     if rig.embedding is not None:
         return rig
     from physrig._paths import cache_home
     from pipeline._embed import cached_embedding
 
-    return replace(rig, embedding=cached_embedding(rig, cache_home() / "embeddings" if keep else None))
+    return replace(rig, embedding=cached_embedding(rig, cache_home() / "embeddings"))
 
 
 def run_synth(config: SynthConfig) -> Path:

@@ -257,7 +257,8 @@ class SubspaceFitter:
             self._views = emb.view_table(sel)
         B, base, views = self._B, self._base_sel, self._views
         lsel = l[sel]
-        sw32 = np.repeat(self.point_weight[sel], 2).astype(np.float32)
+        sw = np.repeat(self.point_weight[sel], 2)
+        sw32 = sw.astype(np.float32)
         prior = np.zeros(6 + K_w)
         prior[6:] = opts.l2 + (opts.temporal if prev is not None else 0.0)
         target = np.zeros(6 + K_w)
@@ -299,7 +300,7 @@ class SubspaceFitter:
             J *= 1.0 / scale
             r = ((u - lsel) / scale).reshape(-1)
             if opts.pose_only:  # Gauss-Newton on the pose: a 6 x 6 system
-                Jw = J * np.repeat(self.point_weight[sel], 2)[:, None]
+                Jw = J * sw[:, None]
                 x = np.linalg.solve(Jw.T @ J + 1e-12 * np.eye(6), -(Jw.T @ r))
                 R = _rotation(x[:3]) @ R
                 t = t + x[3:6]
