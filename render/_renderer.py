@@ -199,9 +199,8 @@ class FaceRenderer:
 
     def __init__(self, rest, faces, face_part, part_names, options: RenderOptions = RenderOptions(),
                  camera: Camera | None = None, depth: bool = True):
-        from rig import part_material, vertex_normals  # rig is an earlier stage: render may use it
+        from rig import VertexNormals, part_material  # rig is an earlier stage: render may use it
 
-        self._vertex_normals = vertex_normals
         ext = _gl.load()
         self.platform = _gl.choose_platform()
         pr = ext.pyrender
@@ -210,7 +209,8 @@ class FaceRenderer:
         self.faces = np.asarray(faces, dtype=np.int64)
         self.camera = camera or frame_camera(np.asarray(rest, dtype=np.float64), options)
         rest = np.asarray(rest, dtype=np.float64)
-        normals, _ = vertex_normals(rest, self.faces)
+        self._vertex_normals = VertexNormals(self.faces, len(rest))
+        normals, _ = self._vertex_normals(rest)
         self._parts: list[tuple[np.ndarray, object]] = []
         primitives = []
         for k, part in enumerate(part_names):
@@ -274,7 +274,7 @@ class FaceRenderer:
         V = np.asarray(V, dtype=np.float64)
         pose = np.eye(4) if head_pose is None else np.asarray(head_pose, dtype=np.float64)
         self._scene.set_pose(self._node, pose)
-        normals, _ = self._vertex_normals(V, self.faces)
+        normals, _ = self._vertex_normals(V)
         if self._uploaded:
             self._renderer.make_current()
             for ids, prim in self._parts:

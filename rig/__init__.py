@@ -6,7 +6,7 @@ from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
 from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
 from rig._physrig import PhysicalRigging, beta_map
-from rig._mesh import Mesh, boundary_loops, face_normals, triangulate, vertex_normals
+from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
 from rig._secondary import SecondaryMotion, face_boundary
 from rig._spring import SpringIntegrator, SpringModel, SpringState, build_spring_model, node_masses
@@ -60,5 +60,6 @@ __all__ = [
     "save_rig",
     "triangulate",
     "vertex_normals",
+    "VertexNormals",
     "write_glb",
 ]

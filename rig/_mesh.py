@@ -79,9 +79,6 @@ def face_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def vertex_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smooth vertex normals: the area-weighted sum of the incident face normals.
 
-    Vectorized (one ``np.bincount`` per coordinate over all triangle corners), so it is
-    cheap enough to run on every rendered frame of a deforming mesh.
-
     Parameters
     ----------
     V : ndarray, float64, (n, 3)
@@ -93,16 +90,47 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray
         Unit normals; zero where a vertex touches no triangle of non-zero area.
     valid : ndarray, bool, (n,)
         False for those vertices.
+
+    For many frames of one mesh, :class:`VertexNormals` keeps what depends on ``F`` alone.
     """
-    # The unnormalized cross product is twice the area times the normal: area weighting.
-    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    corners = F.ravel()
-    acc = np.stack([np.bincount(corners, weights=np.repeat(cross[:, d], 3), minlength=len(V)) for d in range(3)], axis=1)
-    length = np.linalg.norm(acc, axis=1)
-    valid = length > 0
-    N = np.zeros_like(acc)
-    N[valid] = acc[valid] / length[valid, None]
-    return N, valid
+    return VertexNormals(F, len(V))(V)
+
+
+class VertexNormals:
+    """:func:`vertex_normals` of one triangulation, for many vertex positions (a deforming
+    mesh, normals every rendered frame): the sum over each vertex's triangles is a sparse
+    (n, m) matrix built once, and the cross products are taken coordinate by coordinate
+    on contiguous columns (about half the time of ``np.cross`` and ``np.bincount``).
+
+    Parameters
+    ----------
+    F : ndarray, int64, (m, 3)
+    n : int
+        Number of vertices.
+    """
+
+    def __init__(self, F: np.ndarray, n: int):
+        import scipy.sparse as sp
+
+        F = np.asarray(F, dtype=np.int64)
+        self._a, self._b, self._c = np.ascontiguousarray(F.T)
+        m = len(F)
+        self._sum = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
+
+    def __call__(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unit normals (n, 3) of vertices ``V`` (n, 3) and the mask of those that have one."""
+        x, y, z = np.ascontiguousarray(np.asarray(V, dtype=np.float64).T)
+        a, b, c = self._a, self._b, self._c
+        ux, uy, uz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
+        vx, vy, vz = x[c] - x[a], y[c] - y[a], z[c] - z[a]
+        # The unnormalized cross product is twice the area times the normal: area weighting.
+        cross = np.stack([uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx], axis=1)
+        acc = self._sum @ cross
+        length = np.sqrt((acc * acc).sum(axis=1))
+        valid = length > 0
+        N = np.zeros_like(acc)
+        N[valid] = acc[valid] / length[valid, None]
+        return N, valid
 
 
 def triangulate(polygons: list[list[int]]) -> np.ndarray:

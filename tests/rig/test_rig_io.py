@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from physrig import InputNotFoundError, MeshFormatError, RigFormatError, UnknownExpressionError
-from rig import Rig, load_rig, parse_obj, read_glb, rig_to_gltf, save_rig, vertex_normals, write_glb
+from rig import Rig, VertexNormals, load_rig, parse_obj, read_glb, rig_to_gltf, save_rig, vertex_normals, write_glb
 
 
 def tetra_rig() -> Rig:
@@ -115,6 +115,24 @@ def test_vertex_normals_of_a_sphere_point_outward():
     assert valid.all()
     cos = np.einsum("ij,ij->i", N, sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True))
     assert cos.min() > 0.999
+
+
+def test_one_normals_operator_follows_a_deforming_mesh():
+    # The renderer's per-frame normals: one VertexNormals, the sphere stretched into
+    # ellipsoids frame after frame; each time the normals are the ellipsoid's own,
+    # (x/a², y/b², z/c²) normalized (within 3°: the mesh is a polyhedron).
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    unit = np.asarray(sphere.vertices)
+    normals = VertexNormals(np.asarray(sphere.faces, dtype=np.int64), len(unit))
+    for axes in ((1.0, 1.0, 1.0), (2.0, 1.0, 0.5), (0.7, 1.5, 1.0)):
+        V = unit * axes
+        N, valid = normals(V)
+        exact = V / np.square(axes)
+        exact /= np.linalg.norm(exact, axis=1, keepdims=True)
+        assert valid.all()
+        assert np.einsum("ij,ij->i", N, exact).min() > np.cos(np.radians(3.0)), axes
 
 
 def test_vertex_normals_report_isolated_vertices():
