@@ -12,7 +12,9 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
    here is a parameter, 0 meaning none.
 3. Cheaper shading, as a choice: ``render/shaders/mesh.frag`` (Lambert + normalized
    Blinn-Phong) in place of pyrender's metallic-roughness shader of the same name, about
-   half the time of a face frame on llvmpipe.
+   half the time of a face frame on llvmpipe; parts with a broad highlight (rough, not
+   metallic) are lit per vertex (``PER_VERTEX_LIGHTING``, ``render/shaders/mesh.vert``),
+   which takes another ~40% off the face frame (the skin is most of the pixels).
 4. :func:`update_vertices` rewrites a primitive's vertex buffer with ``glBufferSubData``:
    pyrender uploads buffers once, so assigning ``primitive.positions`` later has no
    effect on what is drawn.
@@ -21,6 +23,10 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
    shader then sums the lights in another order in each renderer, and a few pixels a
    frame came out one level apart (which the landmark model turned into 0.2 px, and two
    builds of a landmark embedding into 0.2-0.6 mm).
+6. Uniforms set only when they change (:class:`_Program`): pyrender sets every uniform of
+   every primitive on every frame (about 110 a face frame, each a location lookup and a
+   call through PyOpenGL's wrappers, ~3 ms of Python); a program keeps its uniforms'
+   values, so one that is unchanged since it was last set need not be set again.
 """
 
 from __future__ import annotations
@@ -48,6 +54,8 @@ class _StableProgramCache(ShaderProgramCache):
     def __init__(self, shader_dir=None, fast_shading: bool = False):
         super().__init__(shader_dir)
         self._ours = SHADERS if fast_shading else None
+        #: Set by the renderer for the primitive whose program is asked for next.
+        self.per_vertex_lighting = False
 
     def _file(self, name):
         if name is None:
@@ -57,14 +65,46 @@ class _StableProgramCache(ShaderProgramCache):
         return os.path.join(self.shader_dir, name)
 
     def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+        if self._ours is not None and self.per_vertex_lighting:
+            defines = dict(defines or {}, PER_VERTEX_LIGHTING=1)
         key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
         program = self._program_cache.get(key)
         if program is None:
             files = [self._file(f) for f in (vertex_shader, fragment_shader, geometry_shader)]
-            program = ShaderProgram(vertex_shader=files[0], fragment_shader=files[1], geometry_shader=files[2],
-                                    defines=defines or {})
+            program = _Program(vertex_shader=files[0], fragment_shader=files[1], geometry_shader=files[2],
+                                defines=defines or {})
             self._program_cache[key] = program  # deleted by clear()
         return program
+
+
+class _Program(ShaderProgram):
+    """A shader program that skips setting a uniform to the value it already holds.
+
+    A GL program keeps its uniforms' values for its lifetime (until it is linked again,
+    which pyrender never does), whatever other programs are bound in between; the last
+    value set through this object is therefore the value the program holds.
+    """
+
+    #: False: set every uniform every time, as pyrender does (the tests compare the two).
+    skip_unchanged = True
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._held: dict[str, tuple] = {}
+
+    def _add_to_context(self):
+        self._held = {}  # a new program object: no uniform set yet
+        return super()._add_to_context()
+
+    def set_uniform(self, name, value, unsigned=False):
+        if isinstance(value, np.ndarray):
+            key = (value.dtype.str, value.shape, value.tobytes(), unsigned)
+        else:
+            key = (type(value), value, unsigned)
+        if self.skip_unchanged and self._held.get(name) == key:
+            return
+        super().set_uniform(name, value, unsigned)
+        self._held[name] = key
 
 
 class Scene(pyrender.Scene):
@@ -89,6 +129,17 @@ class _Renderer(pyrender.Renderer):
 
     #: Set by the owner: read back only the colour (skips the depth readback and its linearization).
     color_only = False
+
+    #: Roughness from which a part is lit per vertex under the fast shading (see mesh.frag).
+    PER_VERTEX_ROUGHNESS = 0.4
+
+    def _get_primitive_program(self, primitive, flags, program_flags):
+        material = primitive.material
+        self._program_cache.per_vertex_lighting = (
+            isinstance(material, pyrender.MetallicRoughnessMaterial) and material.metallicFactor == 0.0
+            and material.roughnessFactor >= self.PER_VERTEX_ROUGHNESS
+        )
+        return super()._get_primitive_program(primitive, flags, program_flags)
 
     def _read_main_framebuffer(self, scene, flags):
         if not self.color_only or flags & pyrender.RenderFlags.DEPTH_ONLY:

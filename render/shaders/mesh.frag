@@ -6,6 +6,12 @@
 // exponent from the roughness, s = 2 / alpha^2 - 2, alpha = roughness^2; Schlick's
 // Fresnel), ambient, gamma 2.2. On llvmpipe it halves the time of a 640x480 face frame
 // (no point or spot lights, no shadows: the face renderer uses neither).
+//
+// With PER_VERTEX_LIGHTING the lighting comes interpolated from mesh.vert, which evaluated
+// it at the vertices: for parts whose highlight is broad (roughness >= 0.4: skin and
+// tongue, exponent <= 60, a lobe of 7 degrees or more against the few degrees the normal
+// turns across a triangle of the face) it is the same picture, drawn in about 60% of the
+// time on llvmpipe. Glossy parts (the eyes' glints, the teeth) are lit per pixel.
 
 struct DirectionalLight {
     vec3 color;
@@ -29,9 +35,14 @@ uniform int n_directional_lights;
 uniform vec3 cam_pos;
 uniform vec3 ambient_light;
 
+#ifdef PER_VERTEX_LIGHTING
+in vec3 diffuse_light;
+in vec3 specular_light;
+#else
 in vec3 frag_position;
 #ifdef NORMAL_LOC
 in vec3 frag_normal;
+#endif
 #endif
 #ifdef TEXCOORD_0_LOC
 in vec2 uv_0;
@@ -55,6 +66,9 @@ void main()
 #ifdef COLOR_0_LOC
     base *= color_multiplier;
 #endif
+#ifdef PER_VERTEX_LIGHTING
+    vec3 color = base.rgb * (diffuse_light + ambient_light) + specular_light + material.emissive_factor;
+#else
     float metallic = clamp(material.metallic_factor, 0.0, 1.0);
     float roughness = clamp(material.roughness_factor, MIN_ROUGHNESS, 1.0);
     float alpha = roughness * roughness;
@@ -85,5 +99,6 @@ void main()
         color += nl * radiance * ((1.0 - fresnel) * diffuse + fresnel * highlight);
     }
     color += base.rgb * ambient_light + material.emissive_factor;
+#endif
     frag_color = clamp(vec4(pow(color, vec3(1.0 / 2.2)), base.a), 0.0, 1.0);
 }

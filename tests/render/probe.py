@@ -128,6 +128,64 @@ def main() -> None:
                 for V in (rig.neutral, smile):
                     digest.update(r.render(V, pose).color.tobytes())
         out["repeat_digests"].append(digest.hexdigest())
+    # Uniforms set only when changed, against every uniform set every frame (pyrender's way):
+    # the same 18 frames, with either shading (the fast one switches programs between parts).
+    out["uniform_cache_digests"] = {}
+    for shading in ("pbr", "fast"):
+        digests = []
+        for skip in (True, False):
+            with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names,
+                              RenderOptions(w, h, shading=shading)) as r:
+                r.render(rig.neutral)  # the programs exist after a first frame
+                for program in r._renderer._renderer._program_cache._program_cache.values():
+                    program.skip_unchanged = skip
+                digest = hashlib.sha256()
+                for pose in views:
+                    for V in (rig.neutral, smile):
+                        digest.update(r.render(V, pose).color.tobytes())
+                digests.append(digest.hexdigest())
+        out["uniform_cache_digests"][shading] = digests
+    # The fast shading lit per vertex where the highlight is broad (skin, tongue), against
+    # every part lit per pixel: a smile at three views.
+    lit = {}
+    for per_vertex in (True, False):
+        with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names,
+                          RenderOptions(w, h, shading="fast")) as r:
+            if not per_vertex:
+                r._renderer._renderer.PER_VERTEX_ROUGHNESS = float("inf")
+            lit[per_vertex] = [r.render(smile, view_pose(yaw, 5.0)).color.astype(np.int64) for yaw in (-25.0, 0.0, 25.0)]
+    diff = np.abs(np.stack(lit[True]) - np.stack(lit[False])).max(axis=-1)
+    eye_boxes = []
+    for yaw, image in zip((-25.0, 0.0, 25.0), lit[False]):
+        pose = view_pose(yaw, 5.0)
+        for part in ("eye_left", "eye_right"):
+            uv, _ = cam.project(smile[rig.vertices_of_part(part)] @ pose[:3, :3].T + pose[:3, 3])
+            (x0, y0), (x1, y1) = uv.min(axis=0).astype(int), uv.max(axis=0).astype(int) + 1
+            eye_boxes.append((yaw, y0, y1, x0, x1))
+    glints = []
+    for yaw, y0, y1, x0, x1 in eye_boxes:
+        i = (-25.0, 0.0, 25.0).index(yaw)
+        glints.append([int(lit[v][i][y0:y1, x0:x1].sum(axis=-1).max()) for v in (True, False)])
+    # What the MP4's own coding (animate's settings: CRF 20, ultrafast) changes in the same
+    # per-pixel frames: the yardstick for a difference no one can see in the output.
+    import tempfile
+    from pathlib import Path
+
+    import av
+
+    from render import Mp4Writer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = Path(tmp) / "lit.mp4"
+        with Mp4Writer(clip, 30.0, w, h, crf=20, preset="ultrafast") as writer:
+            for image in lit[False]:
+                writer.write(image.astype(np.uint8))
+        with av.open(str(clip)) as container:
+            coded = [f.to_ndarray(format="rgb24").astype(np.int64) for f in container.decode(video=0)]
+    coding = np.abs(np.stack(coded) - np.stack(lit[False])).max(axis=-1)
+    out["per_vertex_lighting"] = {"mean_abs": float(diff.mean()), "p999": float(np.percentile(diff, 99.9)),
+                                  "coding_mean_abs": float(coding.mean()),
+                                  "coding_p999": float(np.percentile(coding, 99.9)), "eye_glints": glints}
     if args.frames:  # memory over many frames of a deforming, turning head
         with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(w, h)) as r:
             poses = head_turn(args.frames, 30.0, 10.0)

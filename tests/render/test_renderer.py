@@ -79,3 +79,23 @@ def test_renderers_of_one_process_draw_identical_frames(probe):
     # what makes two builds of a landmark embedding the same (pyrender's lights, bound in
     # a set's order, had left a pixel or two a frame one level apart between renderers).
     assert len(set(probe["repeat_digests"])) == 1, probe["repeat_digests"]
+
+
+def test_uniforms_set_only_when_changed_draw_what_pyrender_draws(probe):
+    # Skipping a uniform that already holds its value (the renderer's ~110 uniforms a frame
+    # are mostly the same every frame) must not change a single pixel: 18 frames, both shadings.
+    for shading, (cached, every) in probe["uniform_cache_digests"].items():
+        assert cached == every, shading
+
+
+def test_per_vertex_lighting_draws_the_per_pixel_picture(probe):
+    # The fast shading lights the skin and tongue at their vertices (a broad highlight,
+    # sampled finely enough by a face's vertices). Against lighting every pixel, the
+    # difference must be smaller than what the MP4's own coding (CRF 20) changes in the
+    # same frames, on average and at the 99.9th percentile: invisible in the output.
+    m = probe["per_vertex_lighting"]
+    assert m["mean_abs"] < m["coding_mean_abs"]
+    assert m["p999"] < m["coding_p999"]
+    # The eyes stay lit per pixel: their glints (the brightest pixel of each eye) are kept.
+    for per_vertex, per_pixel in m["eye_glints"]:
+        assert abs(per_vertex - per_pixel) <= 6
