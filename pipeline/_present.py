@@ -209,8 +209,9 @@ def _child(conn) -> None:
     except (EOFError, OSError):  # the parent is gone
         return
     busy = {name: st.busy for name, st in pipeline.stats.items()}
+    times = {name: (st.first, st.last) for name, st in pipeline.stats.items()}
     usage = resource.getrusage(resource.RUSAGE_SELF)
-    conn.send(("closed", busy, {"peak_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime}))
+    conn.send(("closed", busy, {"peak_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime}, times))
 
 
 def _portable(exc: BaseException) -> BaseException:
@@ -246,6 +247,8 @@ class PresenterProcess:
         self._slots = threading.Semaphore(depth)
         self.stop = threading.Event()
         self.busy = {"render": 0.0, "encode": 0.0}
+        #: When the child's stages produced their first and last items (perf_counter), once it has closed.
+        self.times: dict[str, tuple] = {}
         #: The child's peak resident memory (MB) and CPU seconds, once it has closed.
         self.usage = {"peak_mb": math.nan, "cpu_s": math.nan}
         self._ready = False
@@ -317,7 +320,7 @@ class PresenterProcess:
                 self.stop = threading.Event()  # the pipeline ended: wait for the child's last word
                 message = self._receive(START_TIMEOUT)
                 if message[0] == "closed":
-                    self.busy, self.usage = message[1], message[2]
+                    self.busy, self.usage, self.times = message[1], message[2], message[3]
         except (OSError, _Stopped):
             pass
         finally:

@@ -23,12 +23,21 @@ _END = None
 
 @dataclass
 class StageStats:
-    """Busy seconds of a stage (a sum: memory stays flat however long the video) and the
-    items it produced."""
+    """Busy seconds of a stage (a sum: memory stays flat however long the video), the
+    items it produced, and when it produced its first and its last
+    (``time.perf_counter()``, which on Linux is one clock for every process)."""
 
     name: str
     busy: float = 0.0
     items: int = 0
+    first: float | None = None
+    last: float | None = None
+
+    def produced(self) -> None:
+        self.last = time.perf_counter()
+        if self.first is None:
+            self.first = self.last
+        self.items += 1
 
 
 class StageError(Exception):
@@ -140,7 +149,7 @@ class Pipeline:
                         return False
                 elif out is not None and not self._put(out, item):
                     return False
-                stats.items += 1
+                stats.produced()
                 if self._on_item is not None:
                     self._on_item(self.stages[k].name)
                 t0 = time.perf_counter()
@@ -206,7 +215,7 @@ class Pipeline:
                 except Exception as exc:  # reported with the stage that raised it
                     raise StageError(self.stages[k].name, exc) from None
                 stats.busy += time.perf_counter() - t
-                stats.items += 1
+                stats.produced()
                 if k + 1 < len(self.stages):
                     timed(k + 1, self.stages[k + 1].work(item))
 
