@@ -57,7 +57,12 @@ class SecondaryMotion:
         self._rest_length = None
         #: Tetrahedra found inverted and repaired, over the run (see :meth:`advance`).
         self.repaired = 0
-        self._volume = np.abs(tet_volumes(mesh.X, mesh.T))
+        # Only tetrahedra with a free node can turn inside out (the others are their rest
+        # shape); their corners kept column by column (Fortran order: ``T.T`` contiguous,
+        # which makes the volumes' gathers faster).
+        self._checked = np.asfortranarray(mesh.T[model.free[mesh.T].any(axis=1)])
+        self._volume = np.abs(tet_volumes(mesh.X, self._checked))
+        self._column = np.arange(len(mesh.X)) % mesh.n_surface  # each node's surface vertex
 
     @classmethod
     def for_surface(cls, V: np.ndarray, F: np.ndarray, thickness: float = 0.01, layers: int = 1,
@@ -70,29 +75,33 @@ class SecondaryMotion:
         return cls(mesh, model, SpringIntegrator(model, substeps, iterations))
 
     def _frame(self, surface: np.ndarray, pose: np.ndarray):
-        rest = self.mesh.rest_positions(np.asarray(surface, dtype=np.float64))
+        rest = self.mesh.rest_positions(np.asarray(surface, dtype=np.float64), self._column)
         targets = _apply(pose, rest[self.model.boundary])
         return rest, targets, self.integrator.rest_lengths(rest)
 
-    def _repair(self, rest_world: np.ndarray) -> None:
+    def _repair(self, rest: np.ndarray, pose: np.ndarray) -> None:
         """Edge springs alone have no preference between a tetrahedron and its mirror image:
         one turned inside out (a sudden stop can do it) would stay so. Put the free nodes of
-        inverted tetrahedra back at the frame's rest shape, at rest."""
+        inverted tetrahedra back at the frame's rest shape (``rest``, rig space, placed by
+        ``pose``), at rest."""
         # Inverted relative to the frame's own rest shape, where that is clearly not flat (the
         # blendshape pose may fold a thin tetrahedron: then that is its rest, and one passing
-        # through flat is on its way, not broken).
-        rest = tet_volumes(rest_world, self.mesh.T)
-        clear = np.abs(rest) > 0.25 * self._volume
-        flipped = clear & (tet_volumes(self.state.x, self.mesh.T) * np.sign(rest) < 0)
+        # through flat is on its way, not broken). A rigid pose changes no volume: the rest
+        # shape's are taken in rig space.
+        T = self._checked
+        rest_volume = tet_volumes(rest, T)
+        clear = np.abs(rest_volume) > 0.25 * self._volume
+        flipped = clear & (tet_volumes(self.state.x, T) * np.sign(rest_volume) < 0)
         if not flipped.any():
             return
-        nodes = np.unique(self.mesh.T[flipped])
+        nodes = np.unique(T[flipped])
         nodes = nodes[~self.model.boundary[nodes]]
+        placed = _apply(pose, rest[nodes])
         st = self.state
-        st.x[nodes] = rest_world[nodes]
+        st.x[nodes] = placed
         st.v[nodes] = 0.0
         if st.x_prev is not None:
-            st.x_prev[nodes] = rest_world[nodes]
+            st.x_prev[nodes] = placed
             st.v_prev[nodes] = 0.0
         self.repaired += int(flipped.sum())
 
@@ -130,7 +139,7 @@ class SecondaryMotion:
         self.integrator.step(self.state, self.state, dt, targets=targets, rest_length=rest_length,
                              targets_from=self._targets, rest_length_from=self._rest_length)
         self._targets, self._rest_length = targets, rest_length
-        self._repair(_apply(pose, rest))
+        self._repair(rest, pose)
         x = self.state.x[: self.mesh.n_surface]
         inv = np.linalg.inv(pose)
         return _apply(inv, x)

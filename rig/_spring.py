@@ -374,8 +374,14 @@ class SpringIntegrator:
                 y = x + h * v + h ** 2 * accel
             factor, A_fb = self._system(he)
             ch = m.damping / he
-            fixed_rhs = (m.mass[free, None] / he ** 2) * y[free] + ch * (self._L_free @ base) - A_fb @ xb
             e_n = G @ base
+            # The spring term's right-hand side, k r u + c/h' (Δe - (Δe·u) u) with Δe = e - e_n
+            # and u = e/|e|, is (k r/|e| + c/h' (e_n·e)/|e|²) e - c/h' e_n: its last part is the
+            # same every iteration and goes in with the inertia and the boundary (the hot loop
+            # is then one (S, 3) product a spring).
+            fixed_rhs = (m.mass[free, None] / he ** 2) * y[free] + ch * (self._L_free @ base) - A_fb @ xb
+            if ch:
+                fixed_rhs -= ch * (GT @ e_n)
             xk, (e, length) = self._initial_guess(x, y, x[bound], xb, kr, he)
             for it in range(self.iterations):
                 if it:  # local step: each spring projected onto its rest length
@@ -384,16 +390,12 @@ class SpringIntegrator:
                 if collapsed.any():  # a collapsed spring keeps its direction from the last step
                     e[collapsed] = e_n[collapsed]
                     length = np.sqrt(np.einsum("ij,ij->i", e, e))
-                # k r u, plus the damping across each spring taken back: c/h' (Δe - (Δe·u) u),
-                # folded into as few (S, 3) operations as possible (this is the hot loop).
+                inv = 1.0 / length
                 if ch:
-                    de = e - e_n
-                    coef = (kr - ch * np.einsum("ij,ij->i", de, e) / length) / length
-                    rhs = ch * de
-                    rhs += coef[:, None] * e
+                    scale = inv * (kr + ch * np.einsum("ij,ij->i", e_n, e) * inv)
                 else:
-                    rhs = (kr / length)[:, None] * e
-                xk[free] = factor.solve(fixed_rhs + GT @ rhs)  # global step
+                    scale = kr * inv
+                xk[free] = factor.solve(fixed_rhs + GT @ (scale[:, None] * e))  # global step
             if not np.isfinite(xk).all():
                 raise SimulationError(
                     f"the spring mesh blew up (non-finite positions) in a step of {h:.4g} s at stiffness "

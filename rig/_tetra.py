@@ -51,13 +51,16 @@ class TetMesh:
         src = np.arange(len(self.X)) % self.n_surface
         return np.where(self.layer < 0, -1, src)
 
-    def rest_positions(self, surface: np.ndarray) -> np.ndarray:
+    def rest_positions(self, surface: np.ndarray, column: np.ndarray | None = None) -> np.ndarray:
         """Node positions for a deformed surface: each node moves with its surface vertex.
 
         Parameters
         ----------
         surface : ndarray, float64, (n, 3)
             The surface's vertices in a new pose (a blendshape frame), metres.
+        column : ndarray, int64, (N,), optional
+            Each node's surface vertex, ``arange(N) % n_surface`` (made here if not given:
+            a caller that asks every frame keeps it).
 
         Returns
         -------
@@ -65,7 +68,7 @@ class TetMesh:
             Interior layers keep their offsets; a core's apex moves by the mean displacement.
         """
         moved = surface - self.X[: self.n_surface]
-        shift = moved[np.arange(len(self.X)) % self.n_surface]
+        shift = moved[np.arange(len(self.X)) % self.n_surface if column is None else column]
         apex = self.layer < 0
         if apex.any():
             shift[apex] = moved.mean(axis=0)
