@@ -9,6 +9,12 @@ no main module is imported again), fed one :class:`Shot` a frame through a pipe,
 few in flight, and answering each with an acknowledgement; the sequential baseline runs
 the same :class:`Presenter` in-process.
 
+The left panel (the input frame, 0.9 MB at 640x480) does not go through the pipe: pickling
+it and writing it in 64 KB pieces cost 2.2 ms of CPU a frame between the two ends. The
+parent copies it into a slot of a shared memory file (an anonymous ``memfd`` the child
+inherits, one slot per shot in flight; nothing to clean up if either end dies) and sends the
+slot's number; a slot is written again only once its shot has been acknowledged.
+
 The child ignores Ctrl-C: the parent gets it, stops its stages and tells the child to
 abort, which deletes the partial outputs. A child whose parent disappears aborts too.
 """
@@ -18,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import math
+import mmap
 import multiprocessing
 import os
 import pickle
@@ -27,7 +34,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -61,12 +68,20 @@ class PresentSpec:
     order: np.ndarray
     start: float = 0.0
 
+    @property
+    def panel_shape(self) -> tuple[int, int, int] | None:
+        """The left panel's shape (height, width, 3), None when there is none."""
+        if self.layout != "side-by-side":
+            return None
+        return (self.size[1], self.size[0] - self.options.width, 3)
+
 
 @dataclass
 class Shot:
     """One frame for the picture end: the left panel (already at its output size) with its
     landmarks in panel pixels, the surface (rig space) and the head's turn (OpenGL axes,
-    None for none)."""
+    None for none). Between processes the panel travels in shared memory: ``panel`` is
+    then None and ``slot`` says where it is."""
 
     index: int
     time: float
@@ -75,6 +90,26 @@ class Shot:
     surface: np.ndarray
     rotation: np.ndarray | None
     present: bool
+    slot: int | None = None
+
+
+class _Slots:
+    """``count`` panels of ``shape`` (uint8) in the shared memory file ``fd``."""
+
+    def __init__(self, fd: int, shape: tuple[int, int, int], count: int, create: bool):
+        self.shape = shape
+        self._bytes = int(np.prod(shape))
+        if create:
+            os.ftruncate(fd, self._bytes * count)
+        self._map = mmap.mmap(fd, self._bytes * count)
+        self.count = count
+
+    def view(self, slot: int) -> np.ndarray:
+        return np.ndarray(self.shape, np.uint8, buffer=self._map, offset=slot * self._bytes)
+
+    def close(self) -> None:
+        with contextlib.suppress(BufferError):  # a view still alive keeps the map until it goes
+            self._map.close()
 
 
 class Presenter:
@@ -145,7 +180,7 @@ class Presenter:
             w.close(keep=keep)
 
 
-def _child(conn) -> None:
+def _child(conn, panels_fd: int) -> None:
     """The child process: two stages of its own, render (and composite) then encode, in two
     threads (x264 and llvmpipe release the GIL, so they overlap); each shot acknowledged
     once written. ``None`` ends the run (outputs kept); ``"abort"``, a closed pipe or a
@@ -173,6 +208,7 @@ def _child(conn) -> None:
     if isinstance(spec, str):  # "abort": the parent failed before it had a spec to send
         return
     presenter = Presenter(spec)
+    slots = _Slots(panels_fd, spec.panel_shape, conn.recv(), create=False) if spec.panel_shape else None
 
     def open_render():
         presenter.open_render()
@@ -189,6 +225,8 @@ def _child(conn) -> None:
                 return
             if shot == "abort":
                 raise _Stopped
+            if shot.slot is not None:  # read in place: the parent writes the slot again only after the acknowledgement
+                shot.panel = slots.view(shot.slot)
             yield shot, presenter.render(shot)
 
     def encode(job):
@@ -233,6 +271,10 @@ class PresenterProcess:
 
     def __init__(self, depth: int = 6):
         self._conn, theirs = multiprocessing.Pipe(duplex=True)
+        self._panels_fd = os.memfd_create("physrig-panels")  # sized once the panel's size is known
+        self._panels: _Slots | None = None
+        self._depth = depth
+        self._sent = 0
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[1])  # where the packages are, however physrig was started
         env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
@@ -240,8 +282,9 @@ class PresenterProcess:
         # more CPU time a frame (measured in this process fed alone: about 32 against 24 ms
         # for render + encode), and the other stages keep the cores busy anyway.
         env.setdefault("LP_NUM_THREADS", "0")
-        self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno())],
-                                         pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
+        self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()),
+                                          str(self._panels_fd)],
+                                         pass_fds=(theirs.fileno(), self._panels_fd), env=env, stdin=subprocess.DEVNULL,
                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
         self._slots = threading.Semaphore(depth)
@@ -257,7 +300,11 @@ class PresenterProcess:
     def start(self, spec: PresentSpec) -> None:
         """Send the child what to render and write (it imports its libraries meanwhile)."""
         try:
+            if spec.panel_shape is not None:
+                self._panels = _Slots(self._panels_fd, spec.panel_shape, self._depth, create=True)
             self._conn.send(spec)
+            if self._panels is not None:
+                self._conn.send(self._panels.count)
         except OSError as exc:
             raise PhysrigError(f"could not start the render process ({exc})") from None
 
@@ -296,6 +343,13 @@ class PresenterProcess:
         while not self._slots.acquire(timeout=0.1):
             if self.stop.is_set():
                 raise _Stopped
+        if shot.panel is not None and self._panels is not None:
+            # At most `depth` shots are in flight and they are acknowledged in order: the slot
+            # of the shot sent `depth` before this one is free again.
+            slot = self._sent % self._panels.count
+            np.copyto(self._panels.view(slot), shot.panel)
+            shot = replace(shot, panel=None, slot=slot)
+        self._sent += 1
         try:
             self._conn.send(shot)
         except OSError:  # the child is gone: say why, if it said
@@ -330,6 +384,9 @@ class PresenterProcess:
                 self._process.terminate()
                 self._process.wait()
             self._conn.close()
+            if self._panels is not None:
+                self._panels.close()
+            os.close(self._panels_fd)
 
 
 class _Stopped(Exception):
@@ -339,4 +396,4 @@ class _Stopped(Exception):
 if __name__ == "__main__":
     from multiprocessing.connection import Connection
 
-    _child(Connection(int(sys.argv[1])))
+    _child(Connection(int(sys.argv[1])), int(sys.argv[2]))

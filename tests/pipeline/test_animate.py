@@ -194,6 +194,21 @@ def test_output_video_matches_the_input(clip, animated):
         assert n_out == n_in == report["frames"] == 75
         assert float(vs.average_rate) == pytest.approx(FPS)
         assert (vs.codec_context.width, vs.codec_context.height) == (1280, 480)  # input and render side by side
+    # The left half is the input frame of the same time (it reaches the render process through
+    # shared memory, a slot per frame in flight): within the coding and the landmark dots
+    # (about 2.5 levels on average), and nearer its own frame than the one 3 frames before
+    # wherever the head moved.
+    with av.open(str(clip / "with_audio.mp4")) as src, av.open(str(out / "out.mp4")) as dst:
+        frames_in = [f.to_ndarray(format="rgb24").astype(np.int16) for f in src.decode(video=0)]
+        left = [f.to_ndarray(format="rgb24")[:, :640].astype(np.int16) for f in dst.decode(video=0)]
+    own = np.array([np.abs(a - b).mean() for a, b in zip(left, frames_in)])
+    assert own.max() <= 3.5
+    moved = 0
+    for k in range(3, len(left)):
+        if np.abs(frames_in[k] - frames_in[k - 3]).mean() > 2.0:
+            moved += 1
+            assert own[k] < np.abs(left[k] - frames_in[k - 3]).mean(), k
+    assert moved >= 10
     with av.open(str(out / "out.mp4")) as dst:
         assert dst.streams.audio, "the input's audio was not copied"
         audio = dst.streams.audio[0]
