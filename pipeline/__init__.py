@@ -1,18 +1,36 @@
-"""Pipeline: the ``physrig`` command line, configuration, assets, progress and exports."""
+"""Pipeline: the ``physrig`` command line, configuration, assets, progress and exports.
 
-from pipeline._assets import cache_home, default_rig_path, ensure_assets, status
-from pipeline._embed import apply_overrides, build_embedding
-from pipeline._preview import PreviewConfig, expression_schedule, head_turn, run_preview
+The names below are loaded on first use: ``python -m pipeline`` and the render process
+(``python -m pipeline._present``) import only the modules they need.
+"""
 
-__all__ = [
-    "PreviewConfig",
-    "apply_overrides",
-    "build_embedding",
-    "cache_home",
-    "default_rig_path",
-    "ensure_assets",
-    "expression_schedule",
-    "head_turn",
-    "run_preview",
-    "status",
-]
+from __future__ import annotations
+
+import importlib
+
+_WHERE = {
+    "cache_home": "pipeline._assets",
+    "default_rig_path": "pipeline._assets",
+    "ensure_assets": "pipeline._assets",
+    "status": "pipeline._assets",
+    "apply_overrides": "pipeline._embed",
+    "build_embedding": "pipeline._embed",
+    "PreviewConfig": "pipeline._preview",
+    "expression_schedule": "pipeline._preview",
+    "head_turn": "pipeline._preview",
+    "run_preview": "pipeline._preview",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'pipeline' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_WHERE[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))
