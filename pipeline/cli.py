@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -458,5 +459,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"physrig {args.command}: interrupted; no partial output was kept", file=sys.stderr)
             return 130
 
+
+def entry() -> None:
+    """The ``physrig`` executable (and ``python -m pipeline``): :func:`main`, then exit at once.
+
+    When main returns, every output is written and closed and every thread of ours has
+    ended; what remains is the interpreter's teardown of the native libraries (onnxruntime,
+    OpenCV, FFmpeg, OpenBLAS: 0.2-0.35 s on 2 cores at the end of every command), which has
+    nothing left to write. It is skipped, after flushing what was printed. (An exception
+    out of main, ``--help`` included, exits the ordinary way.)
+    """
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
