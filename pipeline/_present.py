@@ -397,3 +397,7 @@ if __name__ == "__main__":
     from multiprocessing.connection import Connection
 
     _child(Connection(int(sys.argv[1])), int(sys.argv[2]))
+    # Everything is written, renamed or deleted and the OpenGL context is gone: the
+    # interpreter's own teardown (pyrender's and OpenGL's modules, ~0.25 s the parent
+    # waits for at the end of every run) has nothing left to do.
+    os._exit(0)
