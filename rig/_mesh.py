@@ -133,6 +133,31 @@ class VertexNormals:
         return N, valid
 
 
+def unique_rows(a: np.ndarray, return_inverse: bool = False, return_counts: bool = False):
+    """``np.unique(a, axis=0, ...)`` for rows of non-negative integers (edges, faces), several
+    times faster: each row becomes one int64 key (its entries as digits in base ``max + 1``),
+    whose order is the rows' lexicographic order, so the result is the same.
+
+    Returns the unique rows, then the inverse (1-D) and the counts when asked for.
+    """
+    a = np.asarray(a, dtype=np.int64)
+    base = int(a.max()) + 1 if a.size else 1
+    if a.ndim != 2 or (a.size and a.min() < 0) or base ** a.shape[1] >= 2 ** 62:
+        out = np.unique(a, axis=0, return_inverse=return_inverse, return_counts=return_counts)
+        if return_inverse:
+            out = (out[0], out[1].ravel(), *out[2:])
+        return out
+    key = np.zeros(len(a), dtype=np.int64)
+    for column in a.T:
+        key = key * base + column
+    out = np.unique(key, return_inverse=return_inverse, return_counts=return_counts)
+    keys = out[0] if isinstance(out, tuple) else out
+    rows = np.empty((len(keys), a.shape[1]), dtype=np.int64)
+    for j in range(a.shape[1] - 1, -1, -1):
+        keys, rows[:, j] = np.divmod(keys, base)
+    return (rows, *out[1:]) if isinstance(out, tuple) else rows
+
+
 def triangulate(polygons: list[list[int]]) -> np.ndarray:
     """Fan-triangulate polygons of three or more corners.
 
@@ -153,7 +178,7 @@ def boundary_loops(F: np.ndarray) -> list[np.ndarray]:
     """The mesh's boundary loops (edges used by exactly one triangle), as vertex index arrays."""
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     key = np.sort(E, axis=1)
-    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    _, inverse, counts = unique_rows(key, return_inverse=True, return_counts=True)
     boundary = E[counts[inverse.ravel()] == 1]
     nxt = {int(a): int(b) for a, b in boundary}
     loops = []

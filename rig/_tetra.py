@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from physrig import TetrahedralizationError
-from rig._mesh import face_normals, vertex_normals
+from rig._mesh import face_normals, unique_rows, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -90,14 +90,14 @@ def tet_volumes(X: np.ndarray, T: np.ndarray) -> np.ndarray:
 def tet_edges(T: np.ndarray) -> np.ndarray:
     """The unique edges of tetrahedra, (S, 2) int64 with ``i < j``."""
     pairs = T[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2)
-    return np.unique(np.sort(pairs, axis=1), axis=0)
+    return unique_rows(np.sort(pairs, axis=1))
 
 
 def boundary_faces(T: np.ndarray) -> np.ndarray:
     """Faces used by exactly one (positively oriented) tetrahedron, oriented outward, (K, 3) int64."""
     # Faces of (a, b, c, d) seen from outside, counter-clockwise, for positive orientation.
     faces = T[:, [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]].reshape(-1, 3)
-    _, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
+    _, inverse, counts = unique_rows(np.sort(faces, axis=1), return_inverse=True, return_counts=True)
     return faces[counts[inverse.ravel()] == 1]
 
 
@@ -108,7 +108,7 @@ def enclosed_volume(V: np.ndarray, F: np.ndarray) -> float:
 
 def _edge_use(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    undirected, inverse, counts = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True, return_counts=True)
+    undirected, inverse, counts = unique_rows(np.sort(directed, axis=1), return_inverse=True, return_counts=True)
     return directed, counts[inverse.ravel()], undirected[counts > 2]
 
 
@@ -131,7 +131,7 @@ def check_surface(V: np.ndarray, F: np.ndarray, closed: bool) -> None:
             f"the surface is non-manifold: {len(bad)} edges are shared by more than two triangles "
             f"(e.g. vertices {bad[0][0]}-{bad[0][1]}); repair the mesh (e.g. Blender's 'Select Non-Manifold')"
         )
-    if len(np.unique(directed, axis=0)) != len(directed):
+    if len(unique_rows(directed)) != len(directed):
         raise TetrahedralizationError("the surface's triangles are not consistently oriented; recalculate its normals")
     if closed and (uses == 1).any():
         raise TetrahedralizationError(
@@ -214,19 +214,23 @@ def offset_directions(V: np.ndarray, F: np.ndarray, smooth: int = 2, min_cos: fl
     FN, fvalid = face_normals(V, F)
     if not valid.all() or not fvalid.all():
         raise TetrahedralizationError("the surface has degenerate (zero-area) triangles; remove them first")
+    import scipy.sparse as sp
+
+    n, m = len(V), len(F)
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    # Sums over neighbours as sparse products (np.add.at is slow): each directed edge adds
+    # its far end's vector to both ends; each triangle corner adds to its vertex.
+    ones = np.ones(len(E))
+    neighbours = sp.csr_matrix((np.r_[ones, ones], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n))
+    corners = [sp.csr_matrix((np.ones(m), (F[:, k], np.arange(m))), shape=(n, m)) for k in range(3)]
     for _ in range(smooth):
-        acc = N.copy()
-        np.add.at(acc, E[:, 0], N[E[:, 1]])
-        np.add.at(acc, E[:, 1], N[E[:, 0]])
+        acc = N + neighbours @ N
         N = acc / np.linalg.norm(acc, axis=1, keepdims=True)
     for _ in range(rounds):
         push = np.maximum(0.0, min_cos - np.einsum("ijk,ik->ij", N[F], FN))
         if not push.any():
             break
-        acc = N.copy()
-        for k in range(3):
-            np.add.at(acc, F[:, k], push[:, k, None] * FN)
+        acc = N + sum(corners[k] @ (push[:, k, None] * FN) for k in range(3))
         N = acc / np.linalg.norm(acc, axis=1, keepdims=True)
     return N
 

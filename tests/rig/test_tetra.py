@@ -91,3 +91,19 @@ def test_non_star_shaped_body_is_refused():
     torus = trimesh.creation.torus(major_radius=0.1, minor_radius=0.03)
     with pytest.raises(TetrahedralizationError, match="star-shaped"):
         fill_closed(np.asarray(torus.vertices), np.asarray(torus.faces, dtype=np.int64), layers=1, thickness=0.01)
+
+
+def test_unique_rows_is_numpys_unique_over_rows():
+    # The edge and face bookkeeping's fast path must return exactly what np.unique(axis=0)
+    # does: the rows in lexicographic order, the inverse and the counts.
+    from rig._mesh import unique_rows
+
+    rng = np.random.default_rng(3)
+    for columns, high in ((2, 40), (3, 12), (2, 3_000_000)):
+        a = rng.integers(0, high, (4000, columns))
+        rows, inverse, counts = np.unique(a, axis=0, return_inverse=True, return_counts=True)
+        fast_rows, fast_inverse, fast_counts = unique_rows(a, return_inverse=True, return_counts=True)
+        np.testing.assert_array_equal(fast_rows, rows)
+        np.testing.assert_array_equal(fast_inverse, inverse.ravel())
+        np.testing.assert_array_equal(fast_counts, counts)
+        np.testing.assert_array_equal(unique_rows(a), rows)
