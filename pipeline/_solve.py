@@ -68,8 +68,8 @@ def intrinsics(focal: float, width: int, height: int) -> np.ndarray:
 
 def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, height: int) -> float:
     """The focal length (pixels) whose fits of ``frames`` leave the least reprojection error:
-    a scan over vertical fields of view of 15-90 degrees, then golden-section refinement
-    of log f to about 1%.
+    a scan over vertical fields of view of 15-90 degrees, then parabolic interpolation in
+    log f to about 1% (golden sections where the scan's best is at its end).
 
     Six frames are fitted at each focal length. Only the first scan point fits them from
     EPnP; every later evaluation starts each frame from its fit at the nearest focal
@@ -98,10 +98,12 @@ def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, h
         return sum(f.residual ** 2 for f in fits)
 
     fovs = np.radians(np.linspace(15, 90, 9))
-    logs = np.log(0.5 * height / np.tan(fovs / 2))
+    logs = np.log(0.5 * height / np.tan(fovs / 2))[::-1]  # log f rising
     costs = [cost(v) for v in logs]
     i = int(np.argmin(costs))
-    a, b = logs[min(i + 1, len(logs) - 1)], logs[max(i - 1, 0)]  # log f falls as the fov grows
+    if 0 < i < len(logs) - 1:
+        return float(math.exp(_parabolic_minimum(cost, logs[i - 1:i + 2], costs[i - 1:i + 2], 0.01)))
+    a, b = logs[max(i - 1, 0)], logs[min(i + 1, len(logs) - 1)]  # the scan's end: golden sections
     g = (math.sqrt(5) - 1) / 2
     c, d = b - g * (b - a), a + g * (b - a)
     fc, fd = cost(c), cost(d)
@@ -115,6 +117,40 @@ def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, h
             d = a + g * (b - a)
             fd = cost(d)
     return float(math.exp((a + b) / 2))
+
+
+def _parabolic_minimum(cost, xs, fs, tol: float) -> float:
+    """The minimum of ``cost`` inside the bracket ``xs[0] < xs[1] < xs[2]`` (``fs[1]`` the
+    lowest): successive parabolic interpolation through the best three points, a golden
+    step into the larger side where the parabola's vertex is no use, until the vertex moves
+    less than ``tol / 4`` or the bracket is narrower than ``tol`` (Brent's method, simplified).
+    A smooth cost like the focal length's needs 3-5 evaluations where golden sections to
+    the same width need 9."""
+    (a, m, b), (fa, fm, fb) = xs, fs
+    g = (3 - math.sqrt(5)) / 2
+    for _ in range(20):
+        if b - a <= tol:
+            break
+        num = (m - a) ** 2 * (fm - fb) - (m - b) ** 2 * (fm - fa)
+        den = (m - a) * (fm - fb) - (m - b) * (fm - fa)
+        v = m - 0.5 * num / den if den > 0 else None
+        if v is None or not a + tol / 4 < v < b - tol / 4 or abs(v - m) < tol / 8:
+            v = m + g * (b - m) if b - m > m - a else m - g * (m - a)  # golden step
+        fv = cost(v)
+        close = abs(v - m) < tol / 4
+        if fv < fm:  # v is the new middle; m bounds the side v moved away from
+            if v > m:
+                a, fa = m, fm
+            else:
+                b, fb = m, fm
+            m, fm = v, fv
+        elif v > m:
+            b, fb = v, fv
+        else:
+            a, fa = v, fv
+        if close:
+            break
+    return m
 
 
 def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, neighbours: int = 8) -> np.ndarray:
