@@ -93,7 +93,7 @@ class PhysicalRigging:
 
     def project(self, M_spring: np.ndarray) -> np.ndarray:
         """``a* = argmin_{0<=a<=1} ||B(a) - M_spring||^2`` (K,), warm-started from the last frame."""
-        g = self._B @ (np.asarray(M_spring, dtype=np.float64) - self.rig.neutral).reshape(-1)
+        g = self.rig.sparse_deltas @ (np.asarray(M_spring, dtype=np.float64) - self.rig.neutral).reshape(-1)
         self._weights = bounded_qp(self._G, g, self._weights)
         return self._weights.copy()
 

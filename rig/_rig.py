@@ -6,6 +6,7 @@ weights ``a`` is ``M0 + sum_i a_i B_i`` (the first term of the seed's energy).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import zipfile
@@ -298,7 +299,22 @@ class Rig:
         a = np.asarray(weights, dtype=np.float64)
         if a.shape[-1] != len(self.names):
             raise ValueError(f"expected {len(self.names)} weights, found {a.shape[-1]}")
+        if a.ndim == 1:  # one frame (every frame of animate, twice): the sparse sum
+            return self.neutral + (self._sparse_columns @ a).reshape(self.neutral.shape)
         return self.neutral + np.tensordot(a, self.deltas, axes=([-1], [0]))
+
+    @functools.cached_property
+    def sparse_deltas(self):
+        """The deltas as a sparse (K, 3n) matrix (scipy CSR), rows the shapes: a shape moves
+        a region of the face (the default head's: a fifth of the vertices each), so sums over
+        them read a quarter of the memory of the dense (K, n, 3) array."""
+        import scipy.sparse as sp
+
+        return sp.csr_matrix(self.deltas.reshape(len(self.names), -1))
+
+    @functools.cached_property
+    def _sparse_columns(self):
+        return self.sparse_deltas.T.tocsr()
 
     @property
     def skin_part(self) -> str:
