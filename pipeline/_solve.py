@@ -162,8 +162,6 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
     differences, brought into rig space, are averaged over the frames and smoothed over
     the face (each landmark takes the mean of its nearest ``neighbours``).
     """
-    from scipy.spatial import cKDTree
-
     from rig import FitOptions, SubspaceFitter
 
     fitter = SubspaceFitter(rig, K, FitOptions(pose_only=True, first_iterations=10))
@@ -183,7 +181,10 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
         acc[sel] += off[sel]
         count[sel] += 1
     offsets = np.where(count[:, None] > 0, acc / np.maximum(count, 1)[:, None], 0.0)
-    _, nn = cKDTree(fitter.base).query(fitter.base, k=neighbours)
+    # The nearest neighbours of a few hundred points: all their distances (no k-d tree,
+    # whose import alone would cost the warm-up 0.2 s).
+    d2 = np.sum((fitter.base[:, None] - fitter.base[None]) ** 2, axis=2)
+    nn = np.argpartition(d2, min(neighbours, len(d2)) - 1, axis=1)[:, :neighbours]
     return offsets[nn].mean(axis=1)
 
 

@@ -8,7 +8,6 @@ import platform
 import sys
 import time
 import warnings
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -404,6 +403,8 @@ def _cmd_assets(args) -> int:
 
 
 def _cmd_info(args) -> int:
+    from importlib import metadata
+
     from pipeline._assets import cache_home, status
     from render import choose_platform
 

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
 
 from physrig import CorrespondenceError
 from rig._closest import closest_points
@@ -536,6 +535,8 @@ def deformation_transfer(source: Rig, maps: np.ndarray, T: np.ndarray, TF: np.nd
     G = sp.csr_matrix((vals, (rows, cols)), shape=(2 * mt, n))
     L = (G.T @ G).tocsc()
     L = L + sp.identity(n, format="csc") * (1e-12 * L.diagonal().mean())
+    from scipy.sparse.linalg import splu
+
     lu = splu(L)
     target_e1 = np.einsum("ktij,tj->kti", Qp, e1) * w[None, :, None]
     target_e2 = np.einsum("ktij,tj->kti", Qp, e2) * w[None, :, None]

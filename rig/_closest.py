@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 def closest_point_on_triangles(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,6 +85,8 @@ class SurfaceIndex:
         order = np.argsort(inverse, kind="stable")
         self._owners = owner[order]
         self._start = np.searchsorted(inverse[order], np.arange(len(first) + 1))
+        from scipy.spatial import cKDTree  # here: scipy.spatial costs every command ~0.2 s to import
+
         self._tree = cKDTree(points[first])
         self.h = float((edge / steps).max()) / np.sqrt(3.0) if len(edge) else 0.0
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from physrig import TetrahedralizationError
 from rig._mesh import face_normals, unique_rows, vertex_normals
@@ -146,6 +145,8 @@ def self_intersections(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     Candidates come from a k-d tree on the triangles' centroids; each is decided by six
     segment-triangle tests (each edge of one against the other, Möller-Trumbore).
     """
+    from scipy.spatial import cKDTree  # here: scipy.spatial costs every command ~0.2 s to import
+
     tri = V[F]
     centre = tri.mean(axis=1)
     reach = np.linalg.norm(tri - centre[:, None], axis=2).max()
