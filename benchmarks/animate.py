@@ -12,7 +12,9 @@ busy ms per frame (in the concurrent mode the render and encode stages run in th
 process, where the render's busy time also counts its waits for the next frame; a stage's
 busy time includes waiting for a core or the GIL), the overlap (busy
 seconds of all stages / seconds the stages ran; 1 is sequential, 2 fills two cores), the
-command's wall time and real-time factor (clip seconds / wall seconds), and the cores.
+command's wall time and real-time factor (clip seconds / wall seconds), the cores, and the
+CPU time both processes spent: spread evenly over the cores it is the least wall time the
+command could take on this machine.
 """
 
 from __future__ import annotations
@@ -82,21 +84,15 @@ def main() -> None:
         seq = statistics.median(w for w, _ in results["sequential"])
         con = statistics.median(w for w, _ in results["concurrent"])
         print(f"concurrent / sequential wall time: {con / seq:.2f}")
-        # What bounds the factor: the sequential costs split between the two processes, on
-        # cores = os.cpu_count(), plus the concurrent run's time outside the stages.
-        cost = {n: statistics.median(r["stages"][n]["ms_per_frame"] for _, r in results["sequential"]) for n in stages}
-        picture = sum(cost.get(n, 0.0) for n in ("render", "encode"))
-        main_work = sum(cost.values()) - picture
+        # What bounds the factor: the CPU time both processes spent (from the reports), which
+        # the cores can at best share out evenly over the wall time.
         cores = os.cpu_count() or 1
-        per_frame = max(main_work, picture, sum(cost.values()) / cores)
-        frames = results["sequential"][0][1]["frames"]
-        outside = statistics.median(r["wall_s"] - r["pipeline_s"] for _, r in results["concurrent"])
-        best = per_frame * frames / 1000 + outside
-        budget = 1000 * seconds / frames
-        print(f"bound: the stages cost {sum(cost.values()):.1f} ms of CPU a frame (main process {main_work:.1f}, "
-              f"render process {picture:.1f}); on {cores} cores at best {per_frame:.1f} ms a frame against the "
-              f"clip's {budget:.1f}, plus {outside:.2f} s outside the stages: wall >= {best:.2f} s, real-time factor "
-              f"<= {seconds / best:.2f}\n", flush=True)
+        cpu = {p: statistics.median(r["processes"][p]["cpu_s"] for _, r in results["concurrent"]) for p in ("main", "render")}
+        total = sum(cpu.values())
+        print(f"CPU (concurrent): main process {cpu['main']:.2f} s + render process {cpu['render']:.2f} s = {total:.2f} s "
+              f"({1000 * total / results['concurrent'][0][1]['frames']:.1f} ms a frame, set-up included), "
+              f"{total / con:.2f} of the {cores} cores over the wall time; on {cores} cores the wall cannot be under "
+              f"{total / cores:.2f} s: real-time factor <= {seconds / (total / cores):.2f}\n", flush=True)
     shutil.rmtree(work, ignore_errors=True)
 
 
