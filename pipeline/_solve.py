@@ -133,7 +133,7 @@ def _parabolic_minimum(cost, xs, fs, tol: float) -> float:
             break
         num = (m - a) ** 2 * (fm - fb) - (m - b) ** 2 * (fm - fa)
         den = (m - a) * (fm - fb) - (m - b) * (fm - fa)
-        v = m - 0.5 * num / den if den > 0 else None
+        v = m - 0.5 * num / den if den < 0 else None  # den < 0: the parabola opens upward
         if v is None or not a + tol / 4 < v < b - tol / 4 or abs(v - m) < tol / 8:
             v = m + g * (b - m) if b - m > m - a else m - g * (m - a)  # golden step
         fv = cost(v)
