@@ -140,3 +140,22 @@ def test_focal_length_is_estimated_from_the_landmarks(chain, rig):
     assert abs(estimate_focal(rig, noisy, frames, w, h) / f_true - 1) <= 0.03
     tracked = load_track(d / "track.npz").landmarks.astype(np.float64)
     assert abs(estimate_focal(rig, tracked, frames, w, h) / f_true - 1) <= 0.25
+
+
+def test_parabolic_minimum_finds_a_smooth_minimum_in_few_evaluations():
+    # The focal length's refinement: a smooth, asymmetric bowl bracketed by a coarse scan,
+    # its minimum at 0.3 found to the tolerance (0.01) in at most 6 evaluations (golden
+    # sections to the same width take 9).
+    from pipeline._solve import _parabolic_minimum
+
+    calls = []
+
+    def cost(x):
+        calls.append(x)
+        return (x - 0.3) ** 2 + 0.5 * (x - 0.3) ** 3 + 1.0
+
+    xs = [0.0, 0.25, 0.7]
+    found = _parabolic_minimum(cost, xs, [cost(x) for x in xs], 0.01)
+    calls = calls[3:]
+    assert abs(found - 0.3) <= 0.01
+    assert len(calls) <= 6
