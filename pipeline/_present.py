@@ -208,7 +208,12 @@ def _child(conn, panels_fd: int) -> None:
     if isinstance(spec, str):  # "abort": the parent failed before it had a spec to send
         return
     presenter = Presenter(spec)
-    slots = _Slots(panels_fd, spec.panel_shape, conn.recv(), create=False) if spec.panel_shape else None
+    slots = None
+    if spec.panel_shape is not None:  # the parent sends the number of panel slots next
+        count = conn.recv()
+        if not isinstance(count, int):  # "abort"
+            return
+        slots = _Slots(panels_fd, spec.panel_shape, count, create=False)
 
     def open_render():
         presenter.open_render()

@@ -25,7 +25,7 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
    builds of a landmark embedding into 0.2-0.6 mm).
 6. Uniforms set only when they change (:class:`_Program`): pyrender sets every uniform of
    every primitive on every frame (about 110 a face frame, each a location lookup and a
-   call through PyOpenGL's wrappers, ~3 ms of Python); a program keeps its uniforms'
+   call through PyOpenGL's wrappers, ~2 ms of Python); a program keeps its uniforms'
    values, so one that is unchanged since it was last set need not be set again.
 """
 
