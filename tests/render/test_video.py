@@ -103,3 +103,21 @@ def test_zero_frames_keep_no_file(tmp_path):
         with Mp4Writer(tmp_path / "empty.mp4", 30, 64, 64):
             pass
     assert list(tmp_path.iterdir()) == []
+
+
+def test_colours_survive_the_coding(tmp_path):
+    # The RGB -> YUV conversion's matrix and range must be the ones a player assumes for an
+    # untagged yuv420p stream (BT.601, limited range): flat patches of primaries, white, skin
+    # and the render's background come back within 3 levels at their centres (a full-range
+    # or BT.709 matrix shifts some of them by 10-40).
+    colours = [(255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 255), (200, 150, 100), (41, 43, 51)]
+    image = np.zeros((240, 320, 3), np.uint8)
+    for i, c in enumerate(colours):
+        image[:, i * 53:(i + 1) * 53] = c
+    path = tmp_path / "colours.mp4"
+    with Mp4Writer(path, 30, 320, 240, crf=18) as w:
+        for _ in range(3):
+            w.write(image)
+    _, back = read_back(path)
+    for i, c in enumerate(colours):
+        assert np.abs(back[0][120, i * 53 + 26].astype(int) - c).max() <= 3, (c, back[0][120, i * 53 + 26])
