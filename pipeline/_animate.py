@@ -21,7 +21,6 @@ import hashlib
 import json
 import math
 import os
-import resource
 import shutil
 import time
 from dataclasses import asdict, dataclass, replace
@@ -379,6 +378,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
 
     from physrig._io import atomic_output, check_writable
     from physrig._paths import cache_home, face_models_fingerprint
+    from physrig._usage import usage as process_usage
     from pipeline._assets import default_rig_path
     from pipeline._export import quaternion_xyzw
     from pipeline._solve import OnlineSolver, Performance, write_live_link_csv
@@ -659,7 +659,6 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
         write_glb(config.glb, character, name=config.glb.stem,
                   animation=Animation(times[present], weights[present], quaternion_xyzw(R), t))
     wall = time.perf_counter() - t_start
-    usage = resource.getrusage(resource.RUSAGE_SELF)
     duration = frames / fps
     stage_report = {}
     busy_total = 0.0
@@ -686,7 +685,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
         "stages": stage_report,
         "overlap": busy_total / max(pipeline.wall, 1e-9),
         "sequential": sequential,
-        "processes": {"main": {"peak_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime},
+        "processes": {"main": process_usage(),
                       "render": child.usage if child is not None else None},
         "setup": timings,
         "cache": cache.status,

@@ -28,7 +28,6 @@ import mmap
 import multiprocessing
 import os
 import pickle
-import resource
 import signal
 import subprocess
 import sys
@@ -189,6 +188,7 @@ def _child(conn, panels_fd: int) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # terminated: delete the partial outputs first
     from threadpoolctl import threadpool_limits
 
+    from physrig._usage import usage
     from pipeline._stages import Pipeline, Stage, StageError
 
     threadpool_limits(limits=1, user_api="blas")
@@ -253,8 +253,7 @@ def _child(conn, panels_fd: int) -> None:
         return
     busy = {name: st.busy for name, st in pipeline.stats.items()}
     times = {name: (st.first, st.last) for name, st in pipeline.stats.items()}
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    conn.send(("closed", busy, {"peak_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime}, times))
+    conn.send(("closed", busy, usage(), times))
 
 
 def _portable(exc: BaseException) -> BaseException:

@@ -88,8 +88,10 @@ def test_4k_input_stays_under_1_gb(astronaut, tmp_path):
     frames = [place(astronaut, size=(3840, 2160), centre=(1920.0 + 40 * i, 1080.0), scale=5.0)[0] for i in range(8)]
     clip = write_video(tmp_path / "uhd.mp4", frames)
     del frames
-    code = ("import resource, sys; from pipeline.cli import main; rc = main(sys.argv[1:]); "
-            "print('peak_kb', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+    # The command's own peak (VmHWM): getrusage's ru_maxrss would count pytest's size at the
+    # fork (it survives exec), which after the animate tests is most of a gigabyte.
+    code = ("import sys; from pipeline.cli import main; from physrig._usage import peak_rss_mb; "
+            "rc = main(sys.argv[1:]); print('peak_kb', int(1024 * peak_rss_mb())); sys.exit(rc)")
     proc = subprocess.run([sys.executable, "-c", code, "track", str(clip), "-o", str(tmp_path / "t.npz")],
                           capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
