@@ -28,8 +28,9 @@ class RenderOptions:
     shading : {"pbr", "fast"}
         "pbr": pyrender's metallic-roughness shader (the look the synthetic videos, the
         landmark embedding and the clone's correspondences are made with); "fast":
-        physrig's Lambert + Blinn-Phong approximation of it, about half the time of a face
-        frame on llvmpipe (``physrig animate``'s render).
+        physrig's Lambert + Blinn-Phong approximation of it, lit per vertex on rough parts
+        (skin, tongue) and per pixel on glossy ones (eyes, teeth): about a third of the time
+        of a face frame on llvmpipe (``physrig animate``'s render).
     yfov_deg : float
         Vertical field of view of the camera, degrees.
     margin : float
