@@ -664,9 +664,10 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     busy_total = 0.0
     for name, st in pipeline.stats.items():
         # The picture end's own busy time, measured in its process (here its stages only hand over).
-        busy = float(child.busy[name] if child is not None and name in child.busy else st.busy)
+        remote = child is not None and name in child.busy
+        busy = float(child.busy[name] if remote else st.busy)
         busy_total += busy
-        first, last = child.times.get(name, (None, None)) if child is not None and name in child.busy else (st.first, st.last)
+        first, last = child.times.get(name, (None, None)) if remote else (st.first, st.last)
         stage_report[name] = {"ms_per_frame": 1000 * busy / max(frames, 1), "busy_s": busy, "frames": st.items,
                               # when its first and last frames came out, seconds from the command's start
                               "first_s": None if first is None else first - t_start,

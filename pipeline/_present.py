@@ -291,7 +291,7 @@ class PresenterProcess:
                                          pass_fds=(theirs.fileno(), self._panels_fd), env=env, stdin=subprocess.DEVNULL,
                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
-        self._slots = threading.Semaphore(depth)
+        self._in_flight = threading.Semaphore(depth)
         self.stop = threading.Event()
         self.busy = {"render": 0.0, "encode": 0.0}
         #: When the child's stages produced their first and last items (perf_counter), once it has closed.
@@ -344,7 +344,7 @@ class PresenterProcess:
 
     def send(self, shot: Shot) -> None:
         self.wait_ready()
-        while not self._slots.acquire(timeout=0.1):
+        while not self._in_flight.acquire(timeout=0.1):
             if self.stop.is_set():
                 raise _Stopped
         if shot.panel is not None and self._panels is not None:
@@ -365,7 +365,7 @@ class PresenterProcess:
         message = self._receive()
         if message[:2] != ("done", index):
             raise RuntimeError(f"the render process answered {message[:2]} for frame {index}")
-        self._slots.release()
+        self._in_flight.release()
 
     def close(self, keep: bool) -> None:
         """End the child: its outputs renamed into place (``keep``) or deleted. Idempotent."""

@@ -85,8 +85,8 @@ class PhysicalRigging:
         self.rig = rig
         self.beta = beta_map(rig, beta)
         K = len(rig.names)
-        self._B = rig.deltas.reshape(K, -1)  # (K, 3n): B^T
-        G = self._B @ self._B.T
+        B = rig.deltas.reshape(K, -1)  # (K, 3n): B^T
+        G = B @ B.T
         ridge = 1e-12 * max(float(np.trace(G)) / max(K, 1), 1e-30)
         self._G = G + ridge * np.eye(K)  # shapes that do not move (a zero delta) stay at 0
         self._weights = np.zeros(K)

@@ -62,7 +62,6 @@ class SecondaryMotion:
         # which makes the volumes' gathers faster).
         self._checked = np.asfortranarray(mesh.T[model.free[mesh.T].any(axis=1)])
         self._volume = np.abs(tet_volumes(mesh.X, self._checked))
-        self._column = np.arange(len(mesh.X)) % mesh.n_surface  # each node's surface vertex
 
     @classmethod
     def for_surface(cls, V: np.ndarray, F: np.ndarray, thickness: float = 0.01, layers: int = 1,
@@ -75,7 +74,7 @@ class SecondaryMotion:
         return cls(mesh, model, SpringIntegrator(model, substeps, iterations))
 
     def _frame(self, surface: np.ndarray, pose: np.ndarray):
-        rest = self.mesh.rest_positions(np.asarray(surface, dtype=np.float64), self._column)
+        rest = self.mesh.rest_positions(np.asarray(surface, dtype=np.float64))
         targets = _apply(pose, rest[self.model.boundary])
         return rest, targets, self.integrator.rest_lengths(rest)
 

@@ -11,6 +11,7 @@ shared quad the same way: no gaps, no overlaps.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,22 +45,24 @@ class TetMesh:
     n_surface: int
     depth: np.ndarray
 
+    @functools.cached_property
+    def _column(self) -> np.ndarray:
+        """Each node's column: the surface vertex its layer repeats, ``arange(N) % n_surface``
+        (kept: :meth:`rest_positions` runs every simulated frame)."""
+        return np.arange(len(self.X)) % self.n_surface
+
     @property
     def surface_vertex(self) -> np.ndarray:
         """For each node, the surface vertex it was offset from ((N,) int64; -1 for a core's apex)."""
-        src = np.arange(len(self.X)) % self.n_surface
-        return np.where(self.layer < 0, -1, src)
+        return np.where(self.layer < 0, -1, self._column)
 
-    def rest_positions(self, surface: np.ndarray, column: np.ndarray | None = None) -> np.ndarray:
+    def rest_positions(self, surface: np.ndarray) -> np.ndarray:
         """Node positions for a deformed surface: each node moves with its surface vertex.
 
         Parameters
         ----------
         surface : ndarray, float64, (n, 3)
             The surface's vertices in a new pose (a blendshape frame), metres.
-        column : ndarray, int64, (N,), optional
-            Each node's surface vertex, ``arange(N) % n_surface`` (made here if not given:
-            a caller that asks every frame keeps it).
 
         Returns
         -------
@@ -67,7 +70,7 @@ class TetMesh:
             Interior layers keep their offsets; a core's apex moves by the mean displacement.
         """
         moved = surface - self.X[: self.n_surface]
-        shift = moved[np.arange(len(self.X)) % self.n_surface if column is None else column]
+        shift = moved[self._column]
         apex = self.layer < 0
         if apex.any():
             shift[apex] = moved.mean(axis=0)
