@@ -35,7 +35,7 @@ sys.path.insert(0, str(REPO))
 
 
 def run_command(clip: Path, out: Path, sequential: bool) -> tuple[float, dict]:
-    from physrig._paths import cache_home
+    from physrig.paths import cache_home
 
     cache = cache_home() / "animate"
     for entry in list(cache.glob("track-*")) + list(cache.glob("solve-*")):

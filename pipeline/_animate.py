@@ -159,7 +159,7 @@ class _Cache:
     def save(self, kind: str, key: str, **arrays) -> None:
         if self.directory is None:
             return
-        from physrig._io import atomic_output
+        from physrig.io import atomic_output
 
         self.directory.mkdir(parents=True, exist_ok=True)
         with atomic_output(self.directory / f"{kind}-{key}.npz", "cache entry") as tmp, open(tmp, "wb") as fh:
@@ -178,7 +178,7 @@ def load_character(spec: str | None, source, cache: _Cache, options=None):
     if spec is None or spec == "default":
         return source
     if spec == "canonical-face":
-        from physrig._paths import face_model_dir
+        from physrig.paths import face_model_dir
         from tracking import canonical_face
 
         V, F = canonical_face(face_model_dir())
@@ -319,7 +319,7 @@ def _mux_audio(video: Path, source: Path, output: Path, start: float, end: float
     """``video``'s picture with ``source``'s audio from ``start`` to ``end`` seconds, into ``output``."""
     import av
 
-    from physrig._io import atomic_output
+    from physrig.io import atomic_output
 
     with atomic_output(output, "video output") as tmp, av.open(str(video)) as vin, av.open(str(source)) as ain, \
             av.open(str(tmp), "w", format="mp4", options={"movflags": "+faststart"}) as out:
@@ -376,9 +376,9 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     command's start, its imports included); default: this call."""
     import cv2
 
-    from physrig._io import atomic_output, check_writable
-    from physrig._paths import cache_home, face_models_fingerprint
-    from physrig._usage import usage as process_usage
+    from physrig.io import atomic_output, check_writable
+    from physrig.paths import cache_home, face_models_fingerprint
+    from physrig.usage import usage as process_usage
     from pipeline._assets import default_rig_path
     from pipeline._export import quaternion_xyzw
     from pipeline._solve import OnlineSolver, Performance, write_live_link_csv
@@ -389,7 +389,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     from threadpoolctl import threadpool_limits
     from pipeline._embed import EMBEDDING_RECIPE
     from tracking import FaceTracker, FaceTrackerOptions, VideoSource
-    from tracking._tracker import TRACKER_REVISION
+    from tracking import TRACKER_REVISION
 
     t_start = time.perf_counter() if started is None else started
     video = Path(config.video)
@@ -711,7 +711,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
 
 def clear_cache() -> int:
     """Remove the animate cache; returns the number of entries removed."""
-    from physrig._paths import cache_home
+    from physrig.paths import cache_home
 
     directory = cache_home() / "animate"
     n = len(list(directory.glob("*.npz"))) if directory.is_dir() else 0

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Callable
 
 from physrig import AssetError
-from physrig._paths import cache_home
+from physrig.paths import cache_home
 
 MANIFEST = "manifest.json"
 #: Bumped when an asset's recipe changes, so caches built by an older physrig are rebuilt.

@@ -210,7 +210,7 @@ def check_alignment(result, path: Path) -> None:
 def run_clone(config: CloneConfig):
     """Clone, write the rig (and the preview); returns the :class:`rig.CloneResult` and the
     number of correspondences used."""
-    from physrig._io import check_writable
+    from physrig.io import check_writable
     from pipeline._assets import default_rig_path
     from pipeline._synth import ensure_embedding
     from rig import CloneOptions, clone_rig, load_rig, save_rig, write_glb

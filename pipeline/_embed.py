@@ -57,10 +57,10 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
         If the tracker finds the face in fewer than two of the views (the rig does not
         look enough like a face, or faces away from +Z).
     """
-    from physrig._paths import face_model_dir
+    from physrig.paths import face_model_dir
     from render import FaceRenderer, RenderOptions
     from rig import LandmarkEmbedding
-    from rig._closest import closest_points
+    from rig import closest_points
     from tracking import FaceDetector, LandmarkModel
 
     model_dir = Path(model_dir or face_model_dir())
@@ -163,8 +163,8 @@ def cached_embedding(rig, directory: Path):
     import hashlib
     import zipfile
 
-    from physrig._io import atomic_output
-    from physrig._paths import face_models_fingerprint
+    from physrig.io import atomic_output
+    from physrig.paths import face_models_fingerprint
     from rig import LandmarkEmbedding
 
     models = face_models_fingerprint()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import OutputPathError, VideoWriteError
-from physrig._io import check_writable
+from physrig.io import check_writable
 
 _PC2_HEADER = struct.Struct("<12siiffi")
 

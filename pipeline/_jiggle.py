@@ -101,7 +101,7 @@ def run_jiggle(config: JiggleConfig) -> int:
     """Simulate and render the shaking body; returns the number of frames written."""
     from render import FaceRenderer, Mp4Writer, RenderOptions, draw_nodes
     from rig import SpringIntegrator, SpringState, build_spring_model, extrude_shell, fill_closed, is_closed
-    from rig._shapes import belly
+    from rig import belly
 
     V, F = belly() if config.mesh is None else load_surface(config.mesh)
     closed = is_closed(F)

@@ -188,7 +188,7 @@ def _child(conn, panels_fd: int) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # terminated: delete the partial outputs first
     from threadpoolctl import threadpool_limits
 
-    from physrig._usage import usage
+    from physrig.usage import usage
     from pipeline._stages import Pipeline, Stage, StageError
 
     threadpool_limits(limits=1, user_api="blas")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import NoFaceError, RigFormatError
-from physrig._io import atomic_output
+from physrig.io import atomic_output
 
 
 @dataclass(frozen=True)

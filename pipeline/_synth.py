@@ -130,7 +130,7 @@ def ensure_embedding(rig):
     renders and tracking, ~8 s, and kept in ``$PHYSRIG_HOME/embeddings``)."""
     if rig.embedding is not None:
         return rig
-    from physrig._paths import cache_home
+    from physrig.paths import cache_home
     from pipeline._embed import cached_embedding
 
     return replace(rig, embedding=cached_embedding(rig, cache_home() / "embeddings"))
@@ -138,7 +138,7 @@ def ensure_embedding(rig):
 
 def run_synth(config: SynthConfig) -> Path:
     """Render the performance and write ``video.mp4`` and ``truth.npz`` into ``config.output``."""
-    from physrig._io import atomic_output, check_writable
+    from physrig.io import atomic_output, check_writable
     from pipeline._assets import default_rig_path
     from render import FaceRenderer, Mp4Writer, RenderOptions
     from rig import load_rig

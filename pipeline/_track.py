@@ -47,7 +47,7 @@ def run_track(config: TrackConfig):
     The outputs are checked writable before any work; the overlay is written to a
     temporary name and kept only if tracking completes.
     """
-    from physrig._io import check_writable
+    from physrig.io import check_writable
     from render import Mp4Writer, draw_landmarks
     from tracking import FaceTrackerOptions, OneEuroParams, VideoSource, save_track, track_video
 

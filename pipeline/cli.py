@@ -268,7 +268,7 @@ def _cmd_solve(args) -> int:
     from pipeline._assets import default_rig_path
     from pipeline._solve import save_performance, solve_track, write_live_link_csv
     from pipeline._synth import ensure_embedding
-    from physrig._io import check_writable
+    from physrig.io import check_writable
     from rig import load_rig
     from tracking import load_track
 
@@ -304,7 +304,7 @@ def _cmd_embed(args) -> int:
 
     from pipeline._assets import default_rig_path
     from pipeline._embed import apply_overrides, build_embedding
-    from physrig._io import check_writable
+    from physrig.io import check_writable
     from rig import load_rig, save_rig
 
     check_writable(args.output, "rig file")

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from physrig import OutputPathError, VideoWriteError
-from physrig._io import check_writable
+from physrig.io import check_writable
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:

@@ -9,6 +9,7 @@ from rig._physrig import PhysicalRigging, beta_map
 from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
 from rig._secondary import SecondaryMotion, face_boundary
+from rig._shapes import belly, icosphere
 from rig._spring import SpringIntegrator, SpringModel, SpringState, build_spring_model, node_masses
 from rig._tetra import TetMesh, boundary_faces, enclosed_volume, extrude_shell, fill_closed, is_closed, tet_edges, tet_volumes
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, load_rig, part_material, save_rig
@@ -38,6 +39,7 @@ __all__ = [
     "extrude_shell",
     "face_boundary",
     "fill_closed",
+    "icosphere",
     "is_closed",
     "node_masses",
     "tet_edges",
@@ -47,6 +49,7 @@ __all__ = [
     "Rig",
     "LandmarkEmbedding",
     "arkit_names",
+    "belly",
     "boundary_loops",
     "build_head_rig",
     "face_normals",

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import InputNotFoundError, MeshFormatError
-from physrig._io import atomic_output
+from physrig.io import atomic_output
 from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig, part_material
 

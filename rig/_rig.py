@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import InputNotFoundError, RigFormatError, UnknownExpressionError
-from physrig._io import atomic_output
+from physrig.io import atomic_output
 from rig._mesh import check_mesh
 
 RIG_FORMAT_VERSION = 1

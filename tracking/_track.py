@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 
 from physrig import InputNotFoundError, NoFaceError, RigFormatError
-from physrig._io import atomic_output
+from physrig.io import atomic_output
 from tracking._tracker import FaceTracker, FaceTrackerOptions
 from tracking._video import VideoSource
 

@@ -97,7 +97,7 @@ class FaceTracker:
     def __init__(self, options: FaceTrackerOptions = FaceTrackerOptions()):
         model_dir = options.model_dir
         if model_dir is None:
-            from physrig._paths import face_model_dir
+            from physrig.paths import face_model_dir
 
             model_dir = face_model_dir()
         self.options = options

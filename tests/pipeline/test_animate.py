@@ -158,7 +158,7 @@ def animated(clip, tmp_path_factory):
 
 def _link_assets(home):
     """A fresh cache home that shares the built assets (its animate cache starts empty)."""
-    from physrig._paths import cache_home
+    from physrig.paths import cache_home
 
     home.mkdir(parents=True, exist_ok=True)
     for name in ("rig", "face_landmarker"):
@@ -249,7 +249,7 @@ def _gltf_validator() -> str:
     the cache as test set-up."""
     import shutil
 
-    from physrig._paths import cache_home
+    from physrig.paths import cache_home
 
     prefix = cache_home() / "tools" / f"gltf-validator-{GLTF_VALIDATOR}"
     if not (prefix / "node_modules" / "gltf-validator").is_dir():

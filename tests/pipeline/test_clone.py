@@ -20,7 +20,7 @@ def _write_obj(path, V, F):
 @pytest.fixture(scope="module")
 def canonical(tmp_path_factory):
     """MediaPipe's canonical face (468 vertices, 898 triangles, centimetres) as an OBJ."""
-    from physrig._paths import face_model_dir
+    from physrig.paths import face_model_dir
     from tracking import canonical_face
 
     V, F = canonical_face(face_model_dir())

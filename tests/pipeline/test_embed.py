@@ -17,7 +17,7 @@ def embedded(default_rig):
 
 
 def track_render(rig, pose, V=None):
-    from physrig._paths import face_model_dir
+    from physrig.paths import face_model_dir
     from render import FaceRenderer, RenderOptions
     from tracking import FaceDetector, LandmarkModel
 

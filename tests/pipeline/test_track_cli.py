@@ -90,7 +90,7 @@ def test_4k_input_stays_under_1_gb(astronaut, tmp_path):
     del frames
     # The command's own peak (VmHWM): getrusage's ru_maxrss would count pytest's size at the
     # fork (it survives exec), which after the animate tests is most of a gigabyte.
-    code = ("import sys; from pipeline.cli import main; from physrig._usage import peak_rss_mb; "
+    code = ("import sys; from pipeline.cli import main; from physrig.usage import peak_rss_mb; "
             "rc = main(sys.argv[1:]); print('peak_kb', int(1024 * peak_rss_mb())); sys.exit(rc)")
     proc = subprocess.run([sys.executable, "-c", code, "track", str(clip), "-o", str(tmp_path / "t.npz")],
                           capture_output=True, text=True, cwd=REPO)
