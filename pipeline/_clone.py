@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import CorrespondenceError, MeshFormatError, NoFaceError, RigFormatError
+from physrig import CorrespondenceError, MeshFormatError, NoFaceError
 
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
@@ -213,12 +213,9 @@ def run_clone(config: CloneConfig):
     from physrig.io import check_writable
     from pipeline._assets import default_rig_path
     from pipeline._synth import ensure_embedding
-    from rig import CloneOptions, clone_rig, load_rig, save_rig, write_glb
+    from rig import CloneOptions, check_rig_output, clone_rig, load_rig, save_rig
 
-    suffix = Path(config.output).suffix.lower()
-    if suffix not in (".glb", ".npz"):
-        raise RigFormatError(f"the clone is written as .glb or .npz, found {config.output}")
-    check_writable(config.output, "rig file")
+    check_rig_output(config.output)
     if config.preview is not None:
         check_writable(config.preview, "preview")
     options = CloneOptions(method=config.method, frames=config.frames, kernel=config.kernel,
@@ -243,10 +240,7 @@ def run_clone(config: CloneConfig):
             )
     result = clone_rig(source, target, src, tgt, options)
     check_alignment(result, config.target)
-    if suffix == ".glb":
-        write_glb(config.output, result.rig, name=Path(config.output).stem)
-    else:
-        save_rig(config.output, result.rig)
+    save_rig(config.output, result.rig)
     if config.preview is not None:
         from pipeline._preview import PreviewConfig, run_preview
 

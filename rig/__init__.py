@@ -12,7 +12,8 @@ from rig._secondary import SecondaryMotion, face_boundary
 from rig._shapes import belly, icosphere
 from rig._spring import SpringIntegrator, SpringModel, SpringState, build_spring_model, node_masses
 from rig._tetra import TetMesh, boundary_faces, enclosed_volume, extrude_shell, fill_closed, is_closed, tet_edges, tet_volumes
-from rig._rig import LandmarkEmbedding, Rig, arkit_names, load_rig, part_material, save_rig
+from rig._files import check_rig_output, load_rig, save_rig
+from rig._rig import LandmarkEmbedding, Rig, arkit_names, part_material
 
 __all__ = [
     "Animation",
@@ -53,6 +54,7 @@ __all__ = [
     "boundary_loops",
     "build_head_rig",
     "face_normals",
+    "check_rig_output",
     "load_rig",
     "parse_obj",
     "parse_target",

@@ -1,7 +1,8 @@
-"""Blendshape rigs: the data type, evaluation, and the rig file (``.npz``).
+"""Blendshape rigs: the data type, its landmark embedding, and evaluation.
 
 A rig is a neutral mesh ``M0`` and ``K`` blendshape deltas ``B_i``; the shape for
-weights ``a`` is ``M0 + sum_i a_i B_i`` (the first term of the seed's energy).
+weights ``a`` is ``M0 + sum_i a_i B_i`` (the subspace term of the physical-rigging energy,
+Dinghuang Ji, *Physical based Rigging*). Its files are read and written by ``rig._files``.
 """
 
 from __future__ import annotations
@@ -9,18 +10,13 @@ from __future__ import annotations
 import functools
 import json
 import math
-import zipfile
 from dataclasses import dataclass, field, replace
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
-from physrig import InputNotFoundError, RigFormatError, UnknownExpressionError
-from physrig.io import atomic_output
+from physrig import RigFormatError, UnknownExpressionError
 from rig._mesh import check_mesh
-
-RIG_FORMAT_VERSION = 1
 
 
 def arkit_names() -> list[str]:
@@ -325,69 +321,3 @@ class Rig:
         """Sorted indices of the vertices used by the triangles of ``part``."""
         k = self.part_names.index(part)
         return np.unique(self.faces[self.face_part == k])
-
-
-def save_rig(path: str | Path, rig: Rig) -> None:
-    """Write ``rig`` as a compressed ``.npz`` (atomically; readable with ``allow_pickle=False``)."""
-    arrays = {
-        "format_version": np.int64(RIG_FORMAT_VERSION),
-        "neutral": rig.neutral,
-        "deltas": rig.deltas,
-        "names": np.asarray(rig.names, dtype=str),
-        "faces": rig.faces,
-        "face_part": rig.face_part,
-        "part_names": np.asarray(rig.part_names, dtype=str),
-    }
-    if rig.embedding is not None:
-        arrays.update(rig.embedding.arrays())
-    with atomic_output(path, "rig file") as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-
-
-def load_rig(path: str | Path) -> Rig:
-    """Read a rig file: physrig's ``.npz``, a ``.glb`` with morph targets, or an ``.obj`` (no shapes).
-
-    Raises
-    ------
-    InputNotFoundError
-        If there is no such file.
-    RigFormatError
-        If the file is not a rig or is damaged.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise InputNotFoundError(f"rig file not found: {path}")
-    suffix = path.suffix.lower()
-    if suffix == ".glb":
-        from rig._gltf import read_glb
-
-        return read_glb(path)
-    if suffix == ".obj":  # a mesh with no blendshapes yet
-        from rig._obj import read_obj
-
-        obj = read_obj(path)
-        return Rig(obj.V, np.zeros((0, len(obj.V), 3)), [], obj.F)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            version = int(z["format_version"])
-            if version != RIG_FORMAT_VERSION:
-                raise RigFormatError(
-                    f"{path}: rig format version {version}, this physrig reads {RIG_FORMAT_VERSION}"
-                )
-            embedding = LandmarkEmbedding.from_arrays(z)
-            return Rig(
-                neutral=z["neutral"],
-                deltas=z["deltas"],
-                names=list(z["names"]),
-                faces=z["faces"],
-                face_part=z["face_part"],
-                part_names=list(z["part_names"]),
-                embedding=embedding,
-            )
-    except RigFormatError:
-        raise
-    except (zipfile.BadZipFile, ValueError, KeyError, OSError, EOFError) as exc:
-        raise RigFormatError(
-            f"cannot read rig file {path}: not a physrig rig (.npz) or damaged ({type(exc).__name__}: {exc}); "
-            "rebuild it (the default: `physrig assets --force`) or export it again"
-        ) from None
