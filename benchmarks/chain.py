@@ -34,8 +34,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=3.0)
     args = ap.parse_args()
     from pipeline import default_rig_path
-    from pipeline._solve import observable_shapes, solve_track
-    from pipeline._synth import ensure_embedding
+    from rig import observable_shapes, solve_track
+    from pipeline import ensure_embedding
     from rig import load_rig
     from tracking import load_track
 

@@ -30,7 +30,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     from pipeline import default_rig_path
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
     from rig import CloneOptions, Rig, clone_rig, load_rig
     from tests.characters import remesh
 

@@ -32,8 +32,9 @@ def main() -> None:
     ap.add_argument("--baseline-frames", type=int, default=12, help="frames the (slow) baseline fits (at least 1)")
     args = ap.parse_args()
     from pipeline import default_rig_path
-    from pipeline._solve import observable_shapes
-    from pipeline._synth import SynthConfig, ensure_embedding, run_synth
+    from rig import observable_shapes
+    from pipeline import ensure_embedding
+    from pipeline._synth import SynthConfig, run_synth
     from rig import FitOptions, SubspaceFitter, load_rig
 
     out = run_synth(SynthConfig(output=Path(tempfile.mkdtemp()), seconds=args.seconds, seed=1))

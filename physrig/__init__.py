@@ -1,7 +1,10 @@
-"""physrig's common ground: the version and the error hierarchy every stage shares.
+"""physrig's common ground: the version, the error hierarchy and the helpers every stage shares.
 
-The stage packages (``tracking``, ``rig``, ``render``, ``pipeline``) may all import
-this package; it imports none of them.
+Public modules: :mod:`physrig.io` (atomic output files), :mod:`physrig.paths` (the cache
+directory and the assets in it), :mod:`physrig.usage` (a process's CPU time and peak
+memory), :mod:`physrig.axes` (the camera axes' conventions). The stage packages
+(``tracking``, ``rig``, ``render``, ``export``, ``pipeline``) may all import this package;
+it imports none of them.
 """
 
 from physrig._errors import (
@@ -18,6 +21,7 @@ from physrig._errors import (
     SimulationError,
     TetrahedralizationError,
     UnknownExpressionError,
+    UsageError,
     VideoReadError,
     VideoWriteError,
 )
@@ -39,6 +43,7 @@ __all__ = [
     "SimulationError",
     "TetrahedralizationError",
     "UnknownExpressionError",
+    "UsageError",
     "VideoReadError",
     "VideoWriteError",
 ]

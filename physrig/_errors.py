@@ -1,4 +1,4 @@
-"""The error hierarchy (DESIGN.md, "Data conventions").
+"""The error hierarchy (docs/design.md, "Data conventions").
 
 Every error physrig raises on purpose is a :class:`PhysrigError`; each specific class
 also inherits the matching built-in, so callers can catch either. Messages say what was
@@ -10,8 +10,12 @@ class PhysrigError(Exception):
     """Base class of every error physrig raises on purpose."""
 
 
+class UsageError(PhysrigError, ValueError):
+    """A flag or an option is out of its range or contradicts another; the message names it."""
+
+
 class MeshFormatError(PhysrigError, ValueError):
-    """A mesh file (OBJ, GLB) is malformed or holds no usable geometry."""
+    """A mesh file (OBJ, GLB, PC2) is malformed or holds no usable geometry."""
 
 
 class RigFormatError(PhysrigError, ValueError):

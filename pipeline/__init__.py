@@ -15,6 +15,8 @@ _WHERE = {
     "status": "pipeline._assets",
     "apply_overrides": "pipeline._embed",
     "build_embedding": "pipeline._embed",
+    "default_embedded_rig": "pipeline._embed",
+    "ensure_embedding": "pipeline._embed",
     "PreviewConfig": "pipeline._preview",
     "expression_schedule": "pipeline._preview",
     "head_turn": "pipeline._preview",

@@ -356,17 +356,6 @@ def _stage(name: str):
         raise named_error(StageError(name, exc)) from None
 
 
-def _cached_embedding():
-    """The default head with its landmark embedding, built once (renders + tracker, ~8 s)
-    and kept where every command keeps it, by content (``--no-cache`` concerns the stage
-    results only)."""
-    from pipeline._assets import default_rig_path
-    from pipeline._synth import ensure_embedding
-    from rig import load_rig
-
-    return ensure_embedding(load_rig(default_rig_path()))
-
-
 def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, started: float | None = None) -> dict:
     """Run the whole command; returns the report (also written as JSON).
 
@@ -376,16 +365,16 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     command's start, its imports included); default: this call."""
     import cv2
 
-    from physrig.io import atomic_output, check_writable
+    from physrig.io import check_writable
     from physrig.paths import cache_home, face_models_fingerprint
     from physrig.usage import usage as process_usage
     from pipeline._assets import default_rig_path
-    from pipeline._export import quaternion_xyzw
-    from pipeline._solve import OnlineSolver, Performance, write_live_link_csv
+    from export import Take, write_exports, write_report
+    from pipeline._embed import default_embedded_rig
     from pipeline._stages import Pipeline, Stage, StageError, named_error
     from pipeline._present import Presenter, PresenterProcess, PresentSpec, Shot
     from render import RenderOptions, even_size
-    from rig import Animation, primitive_vertices, write_glb
+    from rig import OnlineSolver, Performance, primitive_vertices
     from threadpoolctl import threadpool_limits
     from pipeline._embed import EMBEDDING_RECIPE
     from tracking import FaceTracker, FaceTrackerOptions, VideoSource
@@ -414,7 +403,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
                 first = next(iter(probe))  # the upright size (a phone video's rotation applied)
                 height, width = first.rgb.shape[:2]
             audio = _has_audio(video)
-        source = _cached_embedding()
+        source = default_embedded_rig()
         with _stage("character"):
             character = load_character(config.character, source, cache)
 
@@ -651,13 +640,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
     K_cam = solver.K if solver.K is not None else None
     perf = Performance(weights, list(source.names), poses, K_cam if K_cam is not None else np.eye(3), residual, times,
                        solver.offsets)
-    if config.csv is not None:
-        write_live_link_csv(config.csv, perf, fps)
-    if config.glb is not None and present.any():
-        R = np.einsum("ij,tjk->tik", CV_TO_GL, poses[present, :3, :3])
-        t = (poses[present, :3, 3] - poses[present, :3, 3][0]) @ CV_TO_GL.T
-        write_glb(config.glb, character, name=config.glb.stem,
-                  animation=Animation(times[present], weights[present], quaternion_xyzw(R), t))
+    write_exports(Take(perf, fps, character), {".csv": config.csv, ".glb": config.glb})
     wall = time.perf_counter() - t_start
     duration = frames / fps
     stage_report = {}
@@ -704,8 +687,7 @@ def run_animate(config: AnimateConfig, progress=None, sequential: bool = False, 
         "outputs": {k: str(v) for k, v in (("video", config.output), ("csv", config.csv), ("glb", config.glb),
                                            ("pc2", config.pc2)) if v is not None},
     }
-    with atomic_output(config.report_path, "report") as tmp:
-        tmp.write_text(json.dumps(report, indent=2))
+    write_report(config.report_path, report)
     return report
 
 

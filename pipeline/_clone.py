@@ -174,7 +174,7 @@ def auto_correspondences(source, target, max_spread: float = 0.004):
         The landmarks used.
     """
     from pipeline._embed import build_embedding
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
 
     source = ensure_embedding(source)
     embedding, report = build_embedding(target, responses=False)  # the surface points are all it needs
@@ -212,7 +212,7 @@ def run_clone(config: CloneConfig):
     number of correspondences used."""
     from physrig.io import check_writable
     from pipeline._assets import default_rig_path
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
     from rig import CloneOptions, check_rig_output, clone_rig, load_rig, save_rig
 
     check_rig_output(config.output)

@@ -211,3 +211,57 @@ def apply_overrides(embedding, rig, path: Path):
         mask[i] = True
     placed = [int(k) for k in spec]
     return replace(embedding, triangle=tri, bary=bary, mask=mask).follow_surface(placed, rig)
+
+
+def ensure_embedding(rig):
+    """``rig`` with a landmark embedding: its own, or one built from renders and tracking
+    (a few seconds) and kept by content in ``$PHYSRIG_HOME/embeddings``."""
+    if rig.embedding is not None:
+        return rig
+    from physrig.paths import cache_home
+
+    return replace(rig, embedding=cached_embedding(rig, cache_home() / "embeddings"))
+
+
+def default_embedded_rig():
+    """The default head with its landmark embedding (built once and kept, as
+    :func:`ensure_embedding` keeps it)."""
+    from pipeline._assets import default_rig_path
+    from rig import load_rig
+
+    return ensure_embedding(load_rig(default_rig_path()))
+
+
+@dataclass(frozen=True)
+class EmbedConfig:
+    """Options of ``physrig embed``.
+
+    Attributes
+    ----------
+    output : Path
+        The rig file to write (.npz keeps everything measured; .glb the surface points only).
+    rig : Path or None
+        The rig to embed; None: the default head.
+    override : Path or None
+        A JSON file of landmarks placed by hand (:func:`apply_overrides`).
+    """
+
+    output: Path = Path("out/rig_embedded.npz")
+    rig: Path | None = None
+    override: Path | None = None
+
+
+def run_embed(config: EmbedConfig):
+    """Build the embedding of the rig and write the rig with it; returns the rig (with its
+    embedding) and the :class:`EmbeddingReport`."""
+    from pipeline._assets import default_rig_path
+    from rig import check_rig_output, load_rig, save_rig
+
+    check_rig_output(config.output)
+    rig = load_rig(config.rig if config.rig is not None else default_rig_path())
+    embedding, report = build_embedding(rig)
+    if config.override is not None:
+        embedding = apply_overrides(embedding, rig, config.override)
+    rig = replace(rig, embedding=embedding)
+    save_rig(config.output, rig)
+    return rig, report

@@ -154,7 +154,7 @@ class Presenter:
             self._renderer = None
 
     def open_encode(self) -> None:
-        from pipeline._export import Pc2Writer
+        from export import Pc2Writer
         from render import Mp4Writer
 
         s = self.spec
@@ -167,11 +167,11 @@ class Presenter:
             self._writers["pc2"] = Pc2Writer(s.pc2, len(s.order), s.fps)
 
     def encode(self, shot: Shot, image: np.ndarray) -> None:
-        from pipeline._export import GLTF_TO_BLENDER
+        from export import rig_to_blender
 
         self._writers["mp4"].write(image)
         if "pc2" in self._writers:
-            self._writers["pc2"].write(shot.surface[self.spec.order] @ GLTF_TO_BLENDER.T)
+            self._writers["pc2"].write(rig_to_blender(shot.surface, self.spec.order))
 
     def close_encode(self, keep: bool) -> None:
         writers, self._writers = self._writers, {}

@@ -1,404 +1,61 @@
-"""``physrig solve``: a track's landmarks to head pose and blendshape weights per frame.
-
-The camera's focal length is estimated once from the data (or given); the performer is
-calibrated against the rig on neutral frames (given, or the least expressive second);
-then every present frame is fitted (rig.SubspaceFitter), warm-started from the last.
-"""
+"""``physrig solve``: a track file to a performance file (head pose and the 52 weights per
+frame, :func:`rig.solve_track`), and optionally its Live Link Face CSV."""
 
 from __future__ import annotations
 
-import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from physrig import NoFaceError, RigFormatError
-from physrig.io import atomic_output
-
 
 @dataclass(frozen=True)
-class Performance:
-    """Weights and head pose through a video.
+class SolveConfig:
+    """Options of ``physrig solve``.
 
     Attributes
     ----------
-    weights : ndarray, float64, (T, K)
-        In [0, 1]; NaN where the frame has no face.
-    names : list of str
-    pose : ndarray, float64, (T, 4, 4)
-        Camera from rig (OpenCV axes: x right, y down, z forward), metres; NaN where absent.
-    K : ndarray, (3, 3)
-        Camera intrinsics, pixels.
-    residual : ndarray, (T,)
-        RMS reprojection error per frame, pixels (NaN where absent).
-    timestamps : ndarray, (T,)
-        Seconds.
-    offsets : ndarray, (L, 3)
-        The actor calibration (rig space, metres).
-    """
-
-    weights: np.ndarray
-    names: list[str]
-    pose: np.ndarray
-    K: np.ndarray
-    residual: np.ndarray
-    timestamps: np.ndarray
-    offsets: np.ndarray
-
-    @property
-    def present(self) -> np.ndarray:
-        return np.isfinite(self.residual)
-
-
-def observable_shapes(rig, threshold: float = 1e-3) -> np.ndarray:
-    """(K,) bool: shapes that move some landmark by ``threshold`` metres across the view
-    (x or y, frontal), as the tracker was measured to see them (or, without that, as the
-    surface points move); the others cannot be seen in 2-D (the default head: cheekSquint,
-    which the tracker barely follows; by the surface alone tongueOut, inside the mouth)."""
-    emb = rig.embedding
-    motion = emb.basis(rig)[emb.mask]  # (L, 3, K)
-    return np.abs(motion[:, :2]).max(axis=(0, 1)) > threshold
-
-
-def intrinsics(focal: float, width: int, height: int) -> np.ndarray:
-    return np.array([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1.0]])
-
-
-def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, height: int) -> float:
-    """The focal length (pixels) whose fits of ``frames`` leave the least reprojection error:
-    a scan over vertical fields of view of 15-90 degrees, then parabolic interpolation in
-    log f to about 1% (golden sections where the scan's best is at its end).
-
-    Six frames are fitted at each focal length. Only the first scan point fits them from
-    EPnP; every later evaluation starts each frame from its fit at the nearest focal
-    length already tried, the translation scaled by the focal ratio (a longer lens sees
-    the same picture from proportionally farther), and takes three Gauss-Newton steps.
-    """
-    from rig import FitOptions, FrameFit, SubspaceFitter
-
-    sample = frames[np.linspace(0, len(frames) - 1, min(6, len(frames))).astype(int)]
-    fitter = SubspaceFitter(rig, intrinsics(1.0, width, height), FitOptions(temporal=0.0))
-    tried: dict[float, list] = {}  # log f -> the sample's fits
-
-    def cost(log_f):
-        fitter.K = intrinsics(math.exp(log_f), width, height)  # the rig's precomputation is kept
-        near = min(tried, key=lambda v: abs(v - log_f)) if tried else None
-        fits = []
-        for j, k in enumerate(sample):
-            if near is None:
-                fitter.reset()
-                fits.append(fitter.fit(landmarks[k]))
-            else:
-                s = tried[near][j]
-                start = FrameFit(s.weights, s.R, s.t * math.exp(log_f - near), s.residual)
-                fits.append(fitter.fit(landmarks[k], start=start, steps=3))
-        tried[log_f] = fits
-        return sum(f.residual ** 2 for f in fits)
-
-    fovs = np.radians(np.linspace(15, 90, 9))
-    logs = np.log(0.5 * height / np.tan(fovs / 2))[::-1]  # log f rising
-    costs = [cost(v) for v in logs]
-    i = int(np.argmin(costs))
-    if 0 < i < len(logs) - 1:
-        return float(math.exp(_parabolic_minimum(cost, logs[i - 1:i + 2], costs[i - 1:i + 2], 0.01)))
-    a, b = logs[max(i - 1, 0)], logs[min(i + 1, len(logs) - 1)]  # the scan's end: golden sections
-    g = (math.sqrt(5) - 1) / 2
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = cost(c), cost(d)
-    while b - a > 0.01:
-        if fc < fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = cost(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = cost(d)
-    return float(math.exp((a + b) / 2))
-
-
-def _parabolic_minimum(cost, xs, fs, tol: float) -> float:
-    """The minimum of ``cost`` inside the bracket ``xs[0] < xs[1] < xs[2]`` (``fs[1]`` the
-    lowest): successive parabolic interpolation through the best three points, a golden
-    step into the larger side where the parabola's vertex is no use, until the vertex moves
-    less than ``tol / 4`` or the bracket is narrower than ``tol`` (Brent's method, simplified).
-    A smooth cost like the focal length's needs 3-5 evaluations where golden sections to
-    the same width need 9."""
-    (a, m, b), (fa, fm, fb) = xs, fs
-    g = (3 - math.sqrt(5)) / 2
-    for _ in range(20):
-        if b - a <= tol:
-            break
-        num = (m - a) ** 2 * (fm - fb) - (m - b) ** 2 * (fm - fa)
-        den = (m - a) * (fm - fb) - (m - b) * (fm - fa)
-        v = m - 0.5 * num / den if den < 0 else None  # den < 0: the parabola opens upward
-        if v is None or not a + tol / 4 < v < b - tol / 4 or abs(v - m) < tol / 8:
-            v = m + g * (b - m) if b - m > m - a else m - g * (m - a)  # golden step
-        fv = cost(v)
-        close = abs(v - m) < tol / 4
-        if fv < fm:  # v is the new middle; m bounds the side v moved away from
-            if v > m:
-                a, fa = m, fm
-            else:
-                b, fb = m, fm
-            m, fm = v, fv
-        elif v > m:
-            b, fb = v, fv
-        else:
-            a, fa = v, fv
-        if close:
-            break
-    return m
-
-
-def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, neighbours: int = 8) -> np.ndarray:
-    """Per-landmark offsets (L, 3), rig space, that make the rig's neutral match the
-    performer's on ``frames`` (which should be neutral).
-
-    For each frame the head pose is fitted on the neutral shape (the weights held at 0);
-    each observed landmark is lifted onto its camera ray at the model point's depth; the
-    differences, brought into rig space, are averaged over the frames and smoothed over
-    the face (each landmark takes the mean of its nearest ``neighbours``).
-    """
-    from rig import FitOptions, SubspaceFitter
-
-    fitter = SubspaceFitter(rig, K, FitOptions(pose_only=True, first_iterations=10))
-    Kinv = np.linalg.inv(K)
-    acc = np.zeros_like(fitter.base)
-    count = np.zeros(len(fitter.base))
-    for k in frames:
-        l = landmarks[k]
-        sel = fitter.mask & np.isfinite(l).all(axis=1)
-        fitter.reset()
-        fit = fitter.fit(l)
-        R, t = fit.R, fit.t
-        X = fitter.model_points(np.zeros(fitter.n_weights), R, t) @ R.T + t
-        rays = np.c_[l, np.ones(len(l))] @ Kinv.T
-        lifted = rays * X[:, 2:3]
-        off = (lifted - X) @ R  # camera -> rig axes (R orthonormal: Rᵀ applied on the right)
-        acc[sel] += off[sel]
-        count[sel] += 1
-    offsets = np.where(count[:, None] > 0, acc / np.maximum(count, 1)[:, None], 0.0)
-    # The nearest neighbours of a few hundred points: all their distances (no k-d tree,
-    # whose import alone would cost the warm-up 0.2 s).
-    d2 = np.sum((fitter.base[:, None] - fitter.base[None]) ** 2, axis=2)
-    nn = np.argpartition(d2, min(neighbours, len(d2)) - 1, axis=1)[:, :neighbours]
-    return offsets[nn].mean(axis=1)
-
-
-def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0) -> np.ndarray:
-    """Frame indices of the ``seconds``-long window with the smallest mean total weight
-    (whole windows only: one that the end of the track cuts short is not compared, unless
-    the track is shorter than ``seconds``)."""
-    total = np.where(np.isfinite(weights).all(axis=1), np.nansum(weights, axis=1), np.inf)
-    step = float(np.median(np.diff(timestamps))) if len(timestamps) > 1 else 0.0
-    last_start = max(timestamps[-1] + step - seconds, timestamps[0]) + 1e-9
-    best, best_cost = None, np.inf
-    for i in range(len(total)):
-        if timestamps[i] > last_start and best is not None:
-            break
-        window = np.flatnonzero((timestamps >= timestamps[i]) & (timestamps < timestamps[i] + seconds))
-        cost = total[window].mean()
-        if cost < best_cost:
-            best, best_cost = window, cost
-    return best
-
-
-def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, float] | None = None,
-                calibrate_actor: bool = True, options=None, on_frame=None) -> Performance:
-    """Fit every present frame of ``track`` to ``rig`` (see the module's notes)."""
-    from rig import FitOptions, SubspaceFitter
-
-    if rig.embedding is None:
-        raise RigFormatError("the rig has no landmark embedding; build one with `physrig embed --rig RIG -o RIG_EMBEDDED`")
-    L = len(rig.embedding.triangle)
-    if track.landmarks.shape[1] != L:
-        raise RigFormatError(f"the track has {track.landmarks.shape[1]} landmarks per frame, the rig's embedding {L}; "
-                             "track and rig do not match")
-    landmarks = track.landmarks.astype(np.float64)
-    present = np.flatnonzero(np.isfinite(landmarks).all(axis=2).sum(axis=1) >= 6)
-    if len(present) == 0:
-        raise NoFaceError(f"the track has no frame with a face ({len(track)} frames); nothing to solve")
-    width, height = track.frame_size
-    f = focal or estimate_focal(rig, landmarks, present, width, height)
-    K = intrinsics(f, width, height)
-    options = options or FitOptions()
-
-    def run(offsets):
-        fitter = SubspaceFitter(rig, K, options, offsets)
-        T = len(landmarks)
-        W = np.full((T, len(rig.names)), np.nan)
-        pose = np.full((T, 4, 4), np.nan)
-        res = np.full(T, np.nan)
-        for k in range(T):
-            if k not in present_set:
-                fitter.reset()  # an absent frame: the next present one starts cleanly
-            else:
-                r = fitter.fit(landmarks[k])
-                W[k], res[k] = r.weights, r.residual
-                pose[k] = np.eye(4)
-                pose[k, :3, :3], pose[k, :3, 3] = r.R, r.t
-            if on_frame is not None:
-                on_frame()
-        return W, pose, res
-
-    present_set = set(present.tolist())
-    offsets = np.zeros((L, 3))
-    if calibrate_actor:
-        if neutral is not None:
-            frames = np.flatnonzero((track.timestamps >= neutral[0]) & (track.timestamps <= neutral[1]))
-            frames = np.intersect1d(frames, present)
-            if len(frames) == 0:
-                raise NoFaceError(f"no frame with a face between {neutral[0]} s and {neutral[1]} s for calibration")
-        else:
-            W0, _, _ = run(None)
-            frames = np.intersect1d(least_expressive(W0, track.timestamps), present)
-        offsets = calibrate(rig, K, landmarks, frames)
-    W, pose, res = run(offsets)
-    return Performance(W, list(rig.names), pose, K, res, track.timestamps, offsets)
-
-
-class OnlineSolver:
-    """Fits frames as they arrive, for a streaming pipeline (``physrig animate``).
-
-    The focal length and the actor calibration need data: the first ``warmup`` seconds
-    (or up to the end of ``neutral``) are held back, the focal length estimated and the
-    performer calibrated on them (the least expressive second within, or ``neutral``),
-    then those frames are fitted and every later one at once, warm-started from the last.
-    Results come out in frame order.
-
-    Parameters
-    ----------
-    rig : Rig
-        With a landmark embedding.
-    frame_size : (int, int)
-        Width and height of the video, pixels.
+    track : Path
+        The track file (``physrig track``).
+    output : Path
+        The performance file (.npz) to write.
+    rig : Path or None
+        A rig with a landmark embedding; None: the default head (embedded, cached).
+    csv : Path or None
+        Also the weights as Live Link Face CSV.
     focal : float or None
-        Pixels; None estimates it.
+        Focal length, pixels; None estimates it.
     neutral : (float, float) or None
-        Seconds of neutral face; None finds the least expressive second of the warm-up.
-    warmup : float
-        Seconds held back before fitting starts.
+        Seconds of neutral face for the actor calibration; None: the least expressive second.
+    calibrate : bool
+        Calibrate the performer against the rig.
     """
 
-    #: Give up waiting for faces after this long: fit with a focal guess and no calibration.
-    MAX_WAIT = 10.0
-
-    def __init__(self, rig, frame_size, focal: float | None = None, neutral: tuple[float, float] | None = None,
-                 calibrate_actor: bool = True, warmup: float = 2.0, options=None):
-        if rig.embedding is None:
-            raise RigFormatError("the rig has no landmark embedding; build one with `physrig embed --rig RIG -o RIG_EMBEDDED`")
-        self.rig = rig
-        self.size = tuple(frame_size)
-        self.focal = focal
-        self.neutral = neutral
-        self.calibrate_actor = calibrate_actor
-        self.until = neutral[1] if neutral is not None else warmup
-        self.options = options
-        self.fitter = None
-        self.K = None
-        self.offsets = np.zeros((len(rig.embedding.triangle), 3))
-        self.calibration_frames = np.zeros(0, dtype=np.int64)
-        self._held: list[tuple[int, float, np.ndarray]] = []
-
-    @staticmethod
-    def _present(landmarks: np.ndarray) -> bool:
-        return int(np.isfinite(landmarks).all(axis=1).sum()) >= 6
-
-    def push(self, index: int, timestamp: float, landmarks: np.ndarray) -> list[tuple[int, object]]:
-        """Add one frame's landmarks (L, 2), NaN when absent. Returns the frames fitted now as
-        ``(index, FrameFit or None)`` (None: no face)."""
-        L = len(self.rig.embedding.triangle)
-        if landmarks.shape != (L, 2):
-            raise RigFormatError(f"the track has {landmarks.shape[0]} landmarks per frame, the rig's embedding {L}; "
-                                 "track and rig do not match")
-        if self.fitter is None:
-            self._held.append((index, timestamp, np.asarray(landmarks, dtype=np.float64)))
-            faces = sum(self._present(l) for _, _, l in self._held)
-            if (timestamp >= self.until and faces >= 6) or timestamp >= self.until + self.MAX_WAIT:
-                return self._start()
-            return []
-        return [(index, self._fit(landmarks))]
-
-    def finish(self) -> list[tuple[int, object]]:
-        """The frames still held (a clip shorter than the warm-up)."""
-        return self._start() if self.fitter is None and self._held else []
-
-    def _fit(self, landmarks):
-        if not self._present(landmarks):
-            self.fitter.reset()  # an absent frame: the next present one starts cleanly
-            return None
-        return self.fitter.fit(np.asarray(landmarks, dtype=np.float64))
-
-    def _start(self) -> list[tuple[int, object]]:
-        from rig import FitOptions, SubspaceFitter
-
-        held, self._held = self._held, []
-        landmarks = np.stack([l for _, _, l in held])
-        times = np.array([t for _, t, _ in held])
-        present = np.flatnonzero([self._present(l) for l in landmarks])
-        width, height = self.size
-        if self.focal is None:
-            self.focal = estimate_focal(self.rig, landmarks, present, width, height) if len(present) else 1.2 * width
-        self.K = intrinsics(self.focal, width, height)
-        options = self.options or FitOptions()
-        if self.calibrate_actor and len(present):
-            if self.neutral is not None:
-                frames = np.intersect1d(np.flatnonzero((times >= self.neutral[0]) & (times <= self.neutral[1])), present)
-                if len(frames) == 0:
-                    raise NoFaceError(f"no frame with a face between {self.neutral[0]} s and {self.neutral[1]} s "
-                                      "for calibration")
-            else:
-                first = SubspaceFitter(self.rig, self.K, options)
-                W0 = np.full((len(held), len(self.rig.names)), np.nan)
-                for k in present:
-                    W0[k] = first.fit(landmarks[k]).weights
-                frames = np.intersect1d(least_expressive(W0, times), present)
-            self.offsets = calibrate(self.rig, self.K, landmarks, frames)
-            self.calibration_frames = np.array([held[k][0] for k in frames])
-        self.fitter = SubspaceFitter(self.rig, self.K, options, self.offsets)
-        return [(index, self._fit(l)) for (index, _, l) in held]
+    track: Path
+    output: Path = Path("out/performance.npz")
+    rig: Path | None = None
+    csv: Path | None = None
+    focal: float | None = None
+    neutral: tuple[float, float] | None = None
+    calibrate: bool = True
 
 
-def save_performance(path: Path, perf: Performance) -> None:
-    with atomic_output(path, "performance file") as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, weights=perf.weights, names=np.asarray(perf.names), pose=perf.pose, K=perf.K,
-                            residual=perf.residual, timestamps=perf.timestamps, offsets=perf.offsets)
+def run_solve(config: SolveConfig):
+    """Solve the track and write the outputs; returns the :class:`rig.Performance`."""
+    from export import EXPORTERS, Take, write_exports
+    from physrig.io import check_writable
+    from pipeline._embed import default_embedded_rig
+    from rig import load_rig, save_performance, solve_track
+    from tracking import load_track
 
-
-def load_performance(path: Path) -> Performance:
-    with np.load(path, allow_pickle=False) as z:
-        return Performance(z["weights"], [str(n) for n in z["names"]], z["pose"], z["K"], z["residual"],
-                           z["timestamps"], z["offsets"])
-
-
-def head_angles(R: np.ndarray) -> tuple[float, float, float]:
-    """Yaw, pitch, roll (radians) of a camera-from-rig rotation, relative to facing the camera."""
-    # Facing the camera, the rig's +Z points to the camera's -z: undo that half-turn about x.
-    M = R @ np.diag([1.0, -1.0, -1.0])
-    yaw = math.atan2(M[0, 2], M[2, 2])
-    pitch = math.asin(max(-1.0, min(1.0, -M[1, 2])))
-    roll = math.atan2(M[1, 0], M[1, 1])
-    return yaw, pitch, roll
-
-
-def write_live_link_csv(path: Path, perf: Performance, fps: float) -> None:
-    """Live Link Face's CSV: Timecode, BlendShapeCount, the 52 shapes in PascalCase, head
-    yaw/pitch/roll (radians) and eye angles (0: not estimated); one row per present frame."""
-    columns = [n[0].upper() + n[1:] for n in perf.names]
-    extra = ["HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
-             "RightEyeYaw", "RightEyePitch", "RightEyeRoll"]
-    with atomic_output(path, "CSV file") as tmp, open(tmp, "w", newline="") as fh:
-        out = csv.writer(fh)
-        out.writerow(["Timecode", "BlendShapeCount", *columns, *extra])
-        for k in np.flatnonzero(perf.present):
-            t = float(perf.timestamps[k])
-            h, rem = divmod(t, 3600)
-            m, s = divmod(rem, 60)
-            frame = (s - int(s)) * fps
-            code = f"{int(h):02d}:{int(m):02d}:{int(s):02d}:{int(frame):02d}.{int(round((frame % 1) * 1000)) % 1000:03d}"
-            yaw, pitch, roll = head_angles(perf.pose[k, :3, :3])
-            out.writerow([code, len(columns), *(f"{w:.6f}" for w in perf.weights[k]),
-                          f"{yaw:.6f}", f"{pitch:.6f}", f"{roll:.6f}", *(["0.000000"] * 6)])
+    check_writable(config.output, "performance file")
+    if config.csv is not None:
+        check_writable(config.csv, EXPORTERS[".csv"].what)
+    track = load_track(config.track)
+    rig = load_rig(config.rig) if config.rig is not None else default_embedded_rig()
+    perf = solve_track(track, rig, focal=config.focal, neutral=config.neutral, calibrate_actor=config.calibrate)
+    save_performance(config.output, perf)
+    if len(track) > 1:
+        fps = (len(track) - 1) / max(float(track.timestamps[-1] - track.timestamps[0]), 1e-9)
+    else:
+        fps = 30.0
+    write_exports(Take(perf, fps), {".csv": config.csv})
+    return perf

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -125,21 +125,11 @@ def camera_from_world(camera) -> np.ndarray:
     return M
 
 
-def ensure_embedding(rig):
-    """``rig`` with a landmark embedding (built automatically when it has none from
-    renders and tracking, ~8 s, and kept in ``$PHYSRIG_HOME/embeddings``)."""
-    if rig.embedding is not None:
-        return rig
-    from physrig.paths import cache_home
-    from pipeline._embed import cached_embedding
-
-    return replace(rig, embedding=cached_embedding(rig, cache_home() / "embeddings"))
-
-
 def run_synth(config: SynthConfig) -> Path:
     """Render the performance and write ``video.mp4`` and ``truth.npz`` into ``config.output``."""
     from physrig.io import atomic_output, check_writable
     from pipeline._assets import default_rig_path
+    from pipeline._embed import ensure_embedding
     from render import FaceRenderer, Mp4Writer, RenderOptions
     from rig import load_rig
 

@@ -265,25 +265,13 @@ def _cmd_track(args) -> int:
 
 
 def _cmd_solve(args) -> int:
-    from pipeline._assets import default_rig_path
-    from pipeline._solve import save_performance, solve_track, write_live_link_csv
-    from pipeline._synth import ensure_embedding
-    from physrig.io import check_writable
-    from rig import load_rig
-    from tracking import load_track
+    from pipeline._solve import SolveConfig, run_solve
 
-    check_writable(args.output, "performance file")
-    if args.csv is not None:
-        check_writable(args.csv, "CSV file")
-    track = load_track(args.track)
-    rig = load_rig(args.rig) if args.rig is not None else ensure_embedding(load_rig(default_rig_path()))
-    perf = solve_track(track, rig, focal=args.focal, neutral=args.neutral, calibrate_actor=not args.no_calibration)
-    save_performance(args.output, perf)
-    if args.csv is not None:
-        fps = (len(track) - 1) / max(float(track.timestamps[-1] - track.timestamps[0]), 1e-9) if len(track) > 1 else 30.0
-        write_live_link_csv(args.csv, perf, fps)
+    config = SolveConfig(track=args.track, output=args.output, rig=args.rig, csv=args.csv, focal=args.focal,
+                         neutral=args.neutral, calibrate=not args.no_calibration)
+    perf = run_solve(config)
     n = int(perf.present.sum())
-    print(f"wrote {args.output}: {n} of {len(perf.present)} frames fitted, focal {perf.K[0, 0]:.0f} px, "
+    print(f"wrote {config.output}: {n} of {len(perf.present)} frames fitted, focal {perf.K[0, 0]:.0f} px, "
           f"median residual {float(np.nanmedian(perf.residual)):.2f} px")
     return 0
 
@@ -300,24 +288,16 @@ def _cmd_synth(args) -> int:
 
 
 def _cmd_embed(args) -> int:
-    from dataclasses import replace
+    from pipeline._embed import EmbedConfig, run_embed
 
-    from pipeline._assets import default_rig_path
-    from pipeline._embed import apply_overrides, build_embedding
-    from physrig.io import check_writable
-    from rig import load_rig, save_rig
-
-    check_writable(args.output, "rig file")
-    rig = load_rig(args.rig if args.rig is not None else default_rig_path())
-    embedding, report = build_embedding(rig)
-    if args.override is not None:
-        embedding = apply_overrides(embedding, rig, args.override)
-    save_rig(args.output, replace(rig, embedding=embedding))
+    config = EmbedConfig(output=args.output, rig=args.rig, override=args.override)
+    rig, report = run_embed(config)
+    embedding = rig.embedding
     model = ""
     if embedding.view_offsets is not None:
         model = (f"; the tracker's sliding measured from {embedding.view_offsets.shape[0] * embedding.view_offsets.shape[1]}"
                  f" directions and its motion for {len(rig.names)} shapes")
-    print(f"wrote {args.output}: {int(embedding.mask.sum())} of {len(embedding.mask)} landmarks embedded from "
+    print(f"wrote {config.output}: {int(embedding.mask.sum())} of {len(embedding.mask)} landmarks embedded from "
           f"{report.views} views (median spread between views {1000 * float(np.nanmedian(report.spread)):.2f} mm){model}")
     return 0
 

@@ -1,5 +1,6 @@
-"""Rig files, one entry point each way: :func:`load_rig` and :func:`save_rig` choose the
-format by the file's suffix.
+"""The rig package's files: rigs, one entry point each way (:func:`load_rig` and
+:func:`save_rig` choose the format by the file's suffix), and performances
+(:func:`save_performance`, :func:`load_performance`: physrig's ``.npz`` of a solve).
 
 =========  ============================================  =====  =====
 suffix     format                                        read   write
@@ -23,11 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from physrig import InputNotFoundError, RigFormatError
-from physrig.io import check_writable
+from physrig.io import atomic_output, check_writable
 from rig._gltf import read_glb, write_glb
 from rig._npz import read_npz_rig, write_npz_rig
 from rig._obj import read_obj
 from rig._rig import Rig
+from rig._solve import Performance
 
 
 def _read_obj_rig(path: Path) -> Rig:
@@ -87,3 +89,17 @@ def save_rig(path: str | Path, rig: Rig) -> None:
     """
     path = check_rig_output(path)
     _WRITERS[path.suffix.lower()](path, rig)
+
+
+def save_performance(path: str | Path, perf: Performance) -> None:
+    """Write a solve's result as a compressed ``.npz`` (atomically)."""
+    with atomic_output(path, "performance file") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, weights=perf.weights, names=np.asarray(perf.names), pose=perf.pose, K=perf.K,
+                            residual=perf.residual, timestamps=perf.timestamps, offsets=perf.offsets)
+
+
+def load_performance(path: str | Path) -> Performance:
+    """Read a file written by :func:`save_performance`."""
+    with np.load(path, allow_pickle=False) as z:
+        return Performance(z["weights"], [str(n) for n in z["names"]], z["pose"], z["K"], z["residual"],
+                           z["timestamps"], z["offsets"])

@@ -169,8 +169,8 @@ def _link_assets(home):
 def test_animate_recovers_the_weights(clip, animated, default_rig):
     import csv
 
-    from pipeline._solve import observable_shapes
-    from pipeline._synth import ensure_embedding
+    from rig import observable_shapes
+    from pipeline import ensure_embedding
 
     out, report, _, _ = animated
     truth = np.load(clip / "truth.npz")
@@ -218,7 +218,7 @@ def test_output_video_matches_the_input(clip, animated):
 def test_exports_read_back(animated, default_rig):
     import struct
 
-    from pipeline._export import GLTF_TO_BLENDER, read_pc2
+    from export import GLTF_TO_BLENDER, read_pc2
     from rig import primitive_vertices, read_glb
 
     out, report, _, _ = animated

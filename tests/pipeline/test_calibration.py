@@ -4,14 +4,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from pipeline._solve import calibrate, observable_shapes
+from rig import calibrate, observable_shapes
 from pipeline._synth import camera_from_world, head_motion
 from render import RenderOptions, frame_camera
 from rig import SubspaceFitter
 
 
 def test_calibration_removes_the_identity_difference(default_rig):
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
 
     # The surface model (landmarks on the surface): exact landmarks for it are known.
     full = ensure_embedding(default_rig)
@@ -50,7 +50,7 @@ def test_calibration_removes_the_identity_difference(default_rig):
 
 
 def test_the_least_expressive_second_is_a_whole_second():
-    from pipeline._solve import least_expressive
+    from rig import least_expressive
 
     ts = np.arange(90) / 30.0
     W = np.full((90, 3), 0.5)

@@ -69,7 +69,7 @@ def test_canonical_face_gets_all_52_expressions(physrig, canonical, tmp_path):
 
 def test_canonical_face_from_a_correspondence_file(physrig, canonical, default_rig, tmp_path):
     """About 20 pairs given by hand: source points in metres, target vertices by index."""
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
     from rig import load_rig
 
     _, _, obj = canonical
@@ -130,7 +130,7 @@ def test_target_in_other_units_or_axes(physrig, canonical, tmp_path):
 
 def test_turned_head_with_correspondences_is_refused(physrig, default_rig, tmp_path):
     """A closed head shows no facing direction by its normals; the warp's rotation does."""
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
     from rig import Rig, save_rig
 
     source = ensure_embedding(default_rig)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from physrig import NoFaceError, RigFormatError
-from pipeline._solve import load_performance, observable_shapes, solve_track
+from rig import load_performance, observable_shapes, solve_track
 from tests.conftest import assert_clean_failure
 from tracking import Track, load_track, save_track
 
@@ -27,7 +27,7 @@ def chain(tmp_path_factory):
 @pytest.fixture(scope="module")
 def rig():
     from pipeline import default_rig_path
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
     from rig import load_rig
 
     return ensure_embedding(load_rig(default_rig_path()))
@@ -130,7 +130,7 @@ def test_focal_length_is_estimated_from_the_landmarks(chain, rig):
     # 0.5 px of noise) the estimate is within 3%. From the tracker's it is weak (the known
     # limit: -18% on this clip's first 2 s, -7%..+22% on others, as before the search was
     # sped up); the bound only guards against worse.
-    from pipeline._solve import estimate_focal
+    from rig import estimate_focal
 
     d, truth = chain
     f_true = float(truth["K"][0, 0])
@@ -146,7 +146,7 @@ def test_parabolic_minimum_finds_a_smooth_minimum_in_few_evaluations():
     # The focal length's refinement: a smooth, asymmetric bowl bracketed by a coarse scan,
     # its minimum at 0.3 found to the tolerance (0.01) in at most 6 evaluations (golden
     # sections to the same width take 9).
-    from pipeline._solve import _parabolic_minimum
+    from rig._solve import _parabolic_minimum
 
     calls = []
 

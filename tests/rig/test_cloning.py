@@ -19,7 +19,7 @@ IDS = [33, 133, 362, 263, 1, 6, 168, 48, 278, 61, 291, 0, 17, 152, 10, 70, 105, 
 
 @pytest.fixture(scope="module")
 def source(default_rig):
-    from pipeline._synth import ensure_embedding
+    from pipeline import ensure_embedding
 
     return ensure_embedding(default_rig)
 

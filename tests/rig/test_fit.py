@@ -27,7 +27,8 @@ def test_bounded_qp_leaves_unbounded_variables_free():
 
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory):
-    from pipeline._synth import SynthConfig, ensure_embedding, run_synth
+    from pipeline import ensure_embedding
+    from pipeline._synth import SynthConfig, run_synth
     from pipeline import default_rig_path
     from rig import load_rig
 
@@ -42,7 +43,7 @@ def rotation_error_deg(R, R_true):
 
 
 def test_exact_landmarks_with_half_pixel_noise_give_weights_and_pose(synthetic):
-    from pipeline._solve import observable_shapes
+    from rig import observable_shapes
 
     rig, truth, _ = synthetic
     fitter = SubspaceFitter(rig, truth["K"])
@@ -62,7 +63,7 @@ def test_the_tracker_model_is_fitted_consistently(synthetic):
     """With the tracker's measured sliding and motion in the model, landmarks the model
     predicts exactly (no noise) give back the weights and the pose (a faint prior: the
     default's pull towards 0 is a bias by design)."""
-    from pipeline._solve import observable_shapes
+    from rig import observable_shapes
 
     _, truth, rig = synthetic
     assert rig.embedding.view_offsets is not None and rig.embedding.motion is not None

@@ -1,9 +1,10 @@
-"""Exports for other tools: the PC2 point cache (Blender's Mesh Cache modifier, Maya, Max),
-written frame by frame, and the helpers the animated GLB needs.
+"""The PC2 point cache (3ds Max's Point Cache 2; Blender's Mesh Cache modifier, Maya and
+Max read it), written frame by frame.
 
-PC2 (the format of 3ds Max's Point Cache 2, read by Blender): a 32-byte header —
-``"POINTCACHE2\\0"``, version 1, the point count, start frame, sample rate, sample count
-(little-endian int32/float32) — then ``samples x points x 3`` float32.
+The file: a 32-byte header — ``"POINTCACHE2\\0"``, version 1, the point count, start
+frame, sample rate, sample count (little-endian int32/float32) — then
+``samples x points x 3`` float32. physrig writes the character's surface in the GLB's
+vertex order (the order Blender gives the imported mesh) and Blender's axes.
 """
 
 from __future__ import annotations
@@ -14,13 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import OutputPathError, VideoWriteError
+from physrig import MeshFormatError, OutputPathError, UsageError, VideoWriteError
 from physrig.io import check_writable
 
 _PC2_HEADER = struct.Struct("<12siiffi")
 
 #: glTF's axes (+Y up, facing +Z) to Blender's (+Z up, facing -Y), as its glTF importer turns them.
 GLTF_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def rig_to_blender(surface: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """A PC2 frame (p, 3) of a rig's ``surface`` (n, 3, rig space, metres): the vertices
+    ``order`` (p,) (:func:`rig.primitive_vertices`, the GLB's order) in Blender's axes."""
+    return surface[order] @ GLTF_TO_BLENDER.T
 
 
 class Pc2Writer:
@@ -53,7 +60,7 @@ class Pc2Writer:
         """Append one frame, ``(points, 3)``."""
         data = np.asarray(points, dtype="<f4")
         if data.shape != (self.points, 3):
-            raise ValueError(f"expected ({self.points}, 3) points, found {data.shape}")
+            raise UsageError(f"a point cache frame must be ({self.points}, 3) points, found {data.shape}")
         self._fh.write(data.tobytes())
         self.samples += 1
 
@@ -84,25 +91,31 @@ class Pc2Writer:
         self.close(keep=exc_type is None)
 
 
+def write_pc2(path: str | Path, surfaces: np.ndarray, fps: float, order: np.ndarray | None = None) -> None:
+    """Write every frame of ``surfaces`` (T, n, 3, rig space) as a PC2 file: with
+    ``order`` (:func:`rig_to_blender`), the GLB's vertices in Blender's axes; without, as given."""
+    surfaces = np.asarray(surfaces)
+    points = surfaces.shape[1] if order is None else len(order)
+    with Pc2Writer(path, points, fps) as out:
+        for frame in surfaces:
+            out.write(frame if order is None else rig_to_blender(frame, order))
+
+
 def read_pc2(path: str | Path) -> tuple[np.ndarray, float, float]:
-    """A PC2 file's points ``(samples, points, 3)``, start frame and sample rate."""
+    """A PC2 file's points ``(samples, points, 3)``, start frame and sample rate.
+
+    Raises
+    ------
+    MeshFormatError
+        If the file is not a PC2 file or its size disagrees with its header.
+    """
     data = Path(path).read_bytes()
+    if len(data) < _PC2_HEADER.size:
+        raise MeshFormatError(f"{path} is not a PC2 file (too short)")
     sig, version, points, start, rate, samples = _PC2_HEADER.unpack_from(data)
     if sig != b"POINTCACHE2\0" or version != 1:
-        raise ValueError(f"{path} is not a PC2 file")
+        raise MeshFormatError(f"{path} is not a PC2 file")
     body = np.frombuffer(data, dtype="<f4", offset=_PC2_HEADER.size)
     if body.size != samples * points * 3:
-        raise ValueError(f"{path}: header says {samples} x {points} points, the file holds {body.size // 3}")
+        raise MeshFormatError(f"{path}: header says {samples} x {points} points, the file holds {body.size // 3}")
     return body.reshape(samples, points, 3), start, rate
-
-
-def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(x, y, z, w)`` (T, 4) of rotation matrices (T, 3, 3), sign
-    chosen so consecutive ones agree (no flips for the GLB's interpolation)."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_quat()  # scipy's order is (x, y, z, w)
-    for k in range(1, len(q)):
-        if q[k] @ q[k - 1] < 0:
-            q[k] = -q[k]
-    return q
