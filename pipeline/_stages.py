@@ -75,6 +75,12 @@ class Stage:
     close: Callable[[bool], None] | None = None
     setup: Callable[[], None] | None = None
 
+    @classmethod
+    def of(cls, name: str, obj) -> "Stage":
+        """The stage of an object's ``work`` and, where it has them, its ``flush``, ``close``
+        and ``setup`` methods."""
+        return cls(name, obj.work, getattr(obj, "flush", None), getattr(obj, "close", None), getattr(obj, "setup", None))
+
 
 class Pipeline:
     """Runs stages in threads joined by queues of ``depth`` items; ``depths`` gives the queue

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import PhysrigError, UnknownExpressionError, __version__
+from physrig import PhysrigError, UsageError, __version__
 
 #: When this command started (its imports included): ``animate``'s real-time factor counts from here.
 _STARTED = time.perf_counter()
@@ -48,6 +48,19 @@ def _number(kind, test, what):
             raise argparse.ArgumentTypeError(f"must be {what}, found {text!r}")
         return value
     return parse
+
+
+def _beta(text: str) -> float | Path:
+    """--beta: a number >= 0, or the path of a per-vertex map."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = None
+    if value is not None and value >= 0:
+        return value
+    if Path(text).suffix.lower() in (".json", ".npy"):
+        return Path(text)
+    raise argparse.ArgumentTypeError(f"expected a number >= 0 or a .json/.npy map, found {text!r}")
 
 
 def _positive(kind):
@@ -198,7 +211,7 @@ def _parser() -> argparse.ArgumentParser:
     an.add_argument("--character", default=None, metavar="MESH|RIG",
                     help="the character: a mesh (.obj/.glb, cloned), a rig with the 52 shapes, or 'canonical-face' "
                          "(MediaPipe's canonical face) (default: the built-in head)%(default).0s")
-    an.add_argument("--beta", default="1.0", metavar="B|MAP",
+    an.add_argument("--beta", type=_beta, default=1.0, metavar="B|MAP",
                     help="weight of the simulation against the blendshape subspace: a number >= 0, or a per-vertex map "
                          "(.json regions or .npy)")
     an.add_argument("--stiffness", type=_positive(float), default=10.0, help="spring stiffness k, N/m")
@@ -329,24 +342,13 @@ def _cmd_animate(args) -> int:
     from pipeline._animate import AnimateConfig, run_animate
     from pipeline._progress import StageProgress
 
-    try:
-        beta = float(args.beta)
-        if not beta >= 0:
-            raise ValueError
-    except ValueError:
-        beta = args.beta
-        if not Path(beta).suffix.lower() in (".json", ".npy"):
-            raise UnknownExpressionError(f"--beta must be a number >= 0 or a .json/.npy map, found {args.beta!r}")
-    try:
-        config = AnimateConfig(
-            video=args.video, output=args.output, character=args.character, beta=beta, stiffness=args.stiffness,
-            damping=args.damping, density=args.density, thickness=args.thickness, physics=not args.no_physics,
-            layout=args.layout, csv=args.csv, glb=args.glb, pc2=args.pc2, report=args.report, start=args.start,
-            end=args.end, focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration,
-            cache=not args.no_cache, samples=args.samples,
-        )
-    except ValueError as exc:
-        raise UnknownExpressionError(str(exc)) from None
+    config = AnimateConfig(
+        video=args.video, output=args.output, character=args.character, beta=args.beta, stiffness=args.stiffness,
+        damping=args.damping, density=args.density, thickness=args.thickness, physics=not args.no_physics,
+        layout=args.layout, csv=args.csv, glb=args.glb, pc2=args.pc2, report=args.report, start=args.start,
+        end=args.end, focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration,
+        cache=not args.no_cache, samples=args.samples,
+    )
     report = run_animate(config, StageProgress(), sequential=args.sequential, started=_STARTED)
     slowest = max(report["stages"].items(), key=lambda kv: kv[1]["ms_per_frame"])
     print(f"wrote {config.output} ({report['frames']} frames, {report['duration_s']:.2f} s) in {report['wall_s']:.1f} s: "
@@ -410,7 +412,7 @@ def _cmd_preview(args) -> int:
 
     steps = tuple(s.strip() for s in args.expressions.split(",") if s.strip())
     if not steps:
-        raise UnknownExpressionError("--expressions names no expression; give names such as jawOpen,mouthSmileLeft")
+        raise UsageError("--expressions names no expression; give names such as jawOpen,mouthSmileLeft")
     config = PreviewConfig(
         output=args.output, rig=args.rig, expressions=steps, width=args.size[0], height=args.size[1],
         fps=args.fps, seconds_per_expression=args.seconds, head_turn_deg=args.head_turn, samples=args.samples,

@@ -1,9 +1,10 @@
-"""Render: the offscreen face renderer (pyrender on EGL/OSMesa) and the MP4 writer."""
+"""Render: the offscreen face renderer (pyrender on EGL/OSMesa), compositing, the MP4 writer
+and audio muxing."""
 
 from render._composite import draw_landmarks, draw_nodes
 from render._gl import choose_platform
 from render._renderer import Camera, FaceRenderer, RenderOptions, RenderResult, frame_camera, iris_texture
-from render._video import Mp4Writer, even_size
+from render._video import Mp4Writer, even_size, has_audio, mux_audio
 
 __all__ = [
     "Camera",
@@ -16,5 +17,7 @@ __all__ = [
     "draw_nodes",
     "even_size",
     "frame_camera",
+    "has_audio",
     "iris_texture",
+    "mux_audio",
 ]

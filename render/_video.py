@@ -1,4 +1,5 @@
-"""The MP4 writer: H.264 (libx264 inside PyAV's wheel), yuv420p, ``+faststart``, atomic."""
+"""The MP4 writer: H.264 (libx264 inside PyAV's wheel), yuv420p, ``+faststart``, atomic; and
+the audio of a source video copied into a written one."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import av
 import cv2
 import numpy as np
 
-from physrig import OutputPathError, VideoWriteError
-from physrig.io import check_writable
+from physrig import OutputPathError, UsageError, VideoWriteError
+from physrig.io import atomic_output, check_writable
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:
@@ -48,7 +49,7 @@ class Mp4Writer:
     def __init__(self, path: str | Path, fps: float, width: int, height: int, crf: int = 18, preset: str = "veryfast",
                  threads: int = 0):
         if not fps > 0:
-            raise ValueError(f"fps must be positive, found {fps}")
+            raise UsageError(f"the video's fps must be positive, found {fps}")
         self.path = Path(path)
         self.size = (int(width), int(height))
         self.frames = 0
@@ -71,12 +72,12 @@ class Mp4Writer:
     def write(self, rgb: np.ndarray) -> None:
         """Encode one frame, uint8 RGB ``(height, width, 3)``."""
         if rgb.shape != (self.size[1], self.size[0], 3) or rgb.dtype != np.uint8:
-            raise ValueError(f"expected a uint8 frame of shape {(self.size[1], self.size[0], 3)}, found {rgb.dtype} {rgb.shape}")
+            raise UsageError(f"expected a uint8 frame of shape {(self.size[1], self.size[0], 3)}, found {rgb.dtype} {rgb.shape}")
         if any(self._pad):
             rgb = np.pad(rgb, ((0, self._pad[0]), (0, self._pad[1]), (0, 0)), mode="edge")
         # OpenCV's RGB -> I420 (BT.601, limited range: swscale's default for this pair; luma
-        # the same to one level, chroma subsampled by 2x2 means) and PyAV's planar copy:
-        # 0.5 ms a 1280x480 frame, against 1.9 ms for an rgb24 frame converted by the encoder.
+        # the same to one level, chroma subsampled by 2x2 means) and PyAV's planar copy cost
+        # a fraction of an rgb24 frame converted by the encoder.
         yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
         frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
         frame.pts = self.frames
@@ -117,3 +118,40 @@ class Mp4Writer:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close(keep=exc_type is None)
+
+
+def has_audio(path: str | Path) -> bool:
+    """Whether the video file ``path`` has an audio stream (an image folder has none)."""
+    path = Path(path)
+    if path.is_dir():
+        return False
+    with av.open(str(path)) as container:
+        return bool(container.streams.audio)
+
+
+def mux_audio(video: str | Path, source: str | Path, output: str | Path, start: float = 0.0,
+              end: float | None = None) -> None:
+    """``video``'s picture with ``source``'s first audio stream from ``start`` to ``end``
+    seconds (of ``source``), both copied without re-encoding, into ``output`` (atomically)."""
+    with atomic_output(output, "video output") as tmp, av.open(str(video)) as vin, av.open(str(source)) as ain, \
+            av.open(str(tmp), "w", format="mp4", options={"movflags": "+faststart"}) as out:
+        vs = out.add_stream_from_template(vin.streams.video[0])
+        a_in = ain.streams.audio[0]
+        aus = out.add_stream_from_template(a_in)
+        for packet in vin.demux(vin.streams.video[0]):
+            if packet.dts is None:
+                continue
+            packet.stream = vs
+            out.mux(packet)
+        shift = int(round(start / a_in.time_base)) if start else 0
+        limit = None if end is None else int(round(end / a_in.time_base))
+        first = a_in.start_time or 0
+        for packet in ain.demux(a_in):
+            if packet.dts is None or packet.pts is None:
+                continue
+            if packet.pts - first < shift or (limit is not None and packet.pts - first >= limit):
+                continue
+            packet.pts -= shift + first
+            packet.dts -= shift + first
+            packet.stream = aus
+            out.mux(packet)

@@ -5,6 +5,7 @@ from rig._cloning import CloneOptions, CloneResult, SurfaceMap, clone_rig
 from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
 from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
+from rig._physics import PhysicsLayer
 from rig._physrig import PhysicalRigging, beta_map
 from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
@@ -66,6 +67,7 @@ __all__ = [
     "part_material",
     "Performance",
     "PhysicalRigging",
+    "PhysicsLayer",
     "primitive_vertices",
     "read_glb",
     "read_obj",

@@ -1,0 +1,109 @@
+"""The stage cache of ``physrig animate``: results kept by content hash under
+``$PHYSRIG_HOME/animate``.
+
+The track (video bytes, interval, tracker settings, models), the solve (track, rig, solve
+settings) and the clone (character file, clone settings) are each an entry
+``<kind>-<key>.npz``; a track's landmarks sit beside it in a raw file read a frame at a
+time, so memory stays flat however long the video. An entry is written only when its run
+succeeds, under a temporary name renamed into place: an interrupted run leaves nothing a
+later run would trust, and a damaged entry is rebuilt.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from physrig.io import atomic_output
+
+
+def hash_file(path: Path) -> str:
+    """SHA-256 of a file's bytes, or of an image folder's names and contents."""
+    h = hashlib.sha256()
+    if path.is_dir():
+        for p in sorted(path.iterdir()):
+            h.update(p.name.encode())
+            if p.is_file():
+                h.update(hash_file(p).encode())
+        return h.hexdigest()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def cache_key(*parts) -> str:
+    """A key for the JSON-representable ``parts`` (others by their ``str``)."""
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:24]
+
+
+class StageCache:
+    """Entries under ``directory``, or none at all when it is None (``--no-cache``).
+
+    ``status`` says per kind what happened: ``hit``, ``miss``, ``off`` or why an entry was rebuilt.
+    """
+
+    def __init__(self, directory: Path | None):
+        self.directory = directory
+        self.status: dict[str, str] = {}
+
+    def load(self, kind: str, key: str) -> dict | None:
+        """The arrays of an entry, or None (missing, damaged, or the cache is off)."""
+        if self.directory is None:
+            self.status[kind] = "off"
+            return None
+        path = self.directory / f"{kind}-{key}.npz"
+        if not path.is_file():
+            self.status[kind] = "miss"
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError) as exc:
+            self.status[kind] = f"damaged ({type(exc).__name__}), rebuilt"
+            return None
+        self.status[kind] = "hit"
+        return data
+
+    def save(self, kind: str, key: str, **arrays) -> None:
+        if self.directory is None:
+            return
+        self.directory.mkdir(parents=True, exist_ok=True)
+        with atomic_output(self.directory / f"{kind}-{key}.npz", "cache entry") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    def landmarks(self, key: str):
+        """A cached track's landmarks, to be read a frame at a time: an open file, its frame
+        count and landmarks per frame; or None."""
+        if self.directory is None:
+            return None
+        path = self.directory / f"track-{key}.f32"
+        meta = self.load("track", key)
+        if meta is None or not path.is_file():
+            self.status["track"] = "miss"
+            return None
+        if "frames" not in meta or "landmarks" not in meta:
+            self.status["track"] = "damaged (format), rebuilt"
+            return None
+        frames, L = int(meta["frames"]), int(meta["landmarks"])
+        if path.stat().st_size != frames * L * 2 * 4:
+            self.status["track"] = "damaged (size), rebuilt"
+            return None
+        return open(path, "rb"), frames, L
+
+    def landmark_writer(self, key: str):
+        """A temporary raw file for a track's landmarks (``<f4``, (L, 2) a frame), renamed into
+        place by :meth:`commit_landmarks`; None when the cache is off."""
+        if self.directory is None:
+            return None
+        self.directory.mkdir(parents=True, exist_ok=True)
+        return open(self.directory / f".track-{key}.f32.{os.getpid()}.partial", "wb")
+
+    def commit_landmarks(self, key: str, fh, frames: int, L: int) -> None:
+        fh.close()
+        os.replace(fh.name, self.directory / f"track-{key}.f32")
+        self.save("track", key, frames=np.int64(frames), landmarks=np.int64(L))

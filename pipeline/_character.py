@@ -1,0 +1,66 @@
+"""The character ``physrig animate`` drives: the default head, MediaPipe's canonical face,
+a rig with the 52 shapes, or any mesh (cloned from the head, the clone cached)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from physrig import InputNotFoundError, __version__
+from pipeline._cache import StageCache, cache_key, hash_file
+
+#: The characters named rather than given as a file.
+CHARACTERS = ("default", "canonical-face")
+
+
+def load_character(spec: str | None, source, cache: StageCache, options=None):
+    """The rig for ``spec`` (None or ``"default"``: ``source`` itself).
+
+    Parameters
+    ----------
+    spec : str or None
+        A name of :data:`CHARACTERS`, or a mesh or rig file.
+    source : rig.Rig
+        The default head, with its landmark embedding: what a mesh is cloned from.
+    cache : StageCache
+        Where clones are kept (by the file's content and the clone options).
+    options : rig.CloneOptions or None
+
+    Returns
+    -------
+    rig.Rig
+        With ``source``'s shapes, in ``source``'s order.
+    """
+    from pipeline._clone import auto_correspondences, check_target, load_target
+    from rig import CloneOptions, Rig, clone_rig
+
+    if spec is None or spec == "default":
+        return source
+    if spec == "canonical-face":
+        from physrig.paths import face_model_dir
+        from tracking import canonical_face
+
+        V, F = canonical_face(face_model_dir())
+        target, digest = Rig(V * 0.01, np.zeros((0, len(V), 3)), [], F), "canonical-face"
+    else:
+        path = Path(spec)
+        if not path.exists():
+            raise InputNotFoundError(f"character not found: {path} (give a mesh or rig file, or one of: "
+                                     f"{', '.join(CHARACTERS)})")
+        target = load_target(path)
+        check_target(target, path)
+        if set(source.names) <= set(target.names):  # a rig already: its shapes in the head's order
+            order = [target.names.index(n) for n in source.names]
+            return replace(target, deltas=target.deltas[order], names=list(source.names))
+        digest = hash_file(path)
+    options = options or CloneOptions()
+    key = cache_key("clone", __version__, digest, asdict(options))
+    hit = cache.load("clone", key)
+    if hit is not None:
+        return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]])
+    src, tgt, _ = auto_correspondences(source, target)
+    rig = clone_rig(source, target, src, tgt, options).rig
+    cache.save("clone", key, deltas=rig.deltas, names=np.asarray(rig.names))
+    return rig

@@ -1,0 +1,89 @@
+"""The physics layer ``physrig animate`` runs (rig.PhysicsLayer), driven directly with
+exact head poses and weights: what a user relies on is that a head shake makes the cheeks
+trail and settle, that β = 0 keeps the face in its blendshape subspace, and that a still
+head with slow expressions gives back the animation.
+"""
+
+import numpy as np
+import pytest
+
+from rig import PhysicsLayer
+
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def layer_rig(default_rig):
+    return default_rig
+
+
+def _yaw(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    P = np.eye(4)
+    P[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    return P
+
+
+def test_head_turn_makes_the_cheeks_trail_then_settle(layer_rig):
+    """A quick head turn (25° in 0.4 s, minimum jerk), then stillness: while the head
+    speeds up, the cheeks' free nodes trail behind it (their motion in head space points
+    against the turn); after it stops, their motion decays."""
+    rig = layer_rig
+    layer = PhysicsLayer(rig, beta=1e6)  # the simulation itself, through the energy
+    surface = np.arange(rig.n_vertices)[np.isin(np.arange(rig.n_vertices), layer.skin)]
+    free = layer.skin[~layer.sim.model.boundary[: len(layer.skin)]]
+    X = rig.neutral
+    cheeks = free[(np.abs(X[free, 0]) > 0.03) & (X[free, 2] > 0.03) & (X[free, 1] < 0.0) & (X[free, 1] > -0.07)]
+    assert len(cheeks) > 20 and len(surface) == len(layer.skin)
+    tangent = np.stack([X[cheeks, 2], np.zeros(len(cheeks)), -X[cheeks, 0]], axis=1)  # d(R(yaw) x)/d yaw
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    T, turn = 60, 12
+    s = np.clip(np.arange(T) / turn, 0, 1)
+    yaw = np.radians(25) * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    w = np.zeros(len(rig.names))
+    trail, size = [], []
+    for k in range(T):
+        M, _ = layer.step(w, _yaw(yaw[k]), 1 / FPS)
+        d = M[cheeks] - X[cheeks]
+        trail.append(np.mean(np.einsum("ij,ij->i", d, tangent)))
+        size.append(np.mean(np.linalg.norm(d, axis=1)))
+    trail, size = np.array(trail), np.array(size)
+    speeding_up = slice(1, turn // 2)
+    assert (trail[speeding_up] < 0).all(), trail[speeding_up]  # behind the head
+    assert size[:turn + 6].max() > 5e-5  # a visible trail: > 0.05 mm on average
+    assert size[-10:].max() < 0.3 * size[:turn + 6].max()  # settles
+    from rig import tet_volumes
+
+    assert (tet_volumes(layer.sim.state.x, layer.sim.mesh.T) > 0).all()
+
+
+def test_beta_zero_keeps_the_physics_in_the_subspace(layer_rig):
+    rig = layer_rig
+    layer = PhysicsLayer(rig, beta=0.0)
+    B = rig.deltas.reshape(len(rig.names), -1).T
+    w = np.zeros(len(rig.names))
+    w[rig.index("jawOpen")] = 0.4
+    worst = 0.0
+    for k in range(20):
+        M, simulated = layer.step(w, _yaw(np.radians(20) * np.sin(k / 3)), 1 / FPS)
+        x = (M - rig.neutral).reshape(-1)
+        coef, *_ = np.linalg.lstsq(B, x, rcond=None)
+        worst = max(worst, float(np.abs(B @ coef - x).max()))
+    assert worst <= 1e-9
+    assert np.abs(simulated - rig.evaluate(w)).max() > 1e-5  # the simulation itself was off the subspace
+
+
+def test_still_head_and_slow_expression_give_the_animation(layer_rig):
+    """The jaw opening fully over 6 s (eased), the head still: the output is the
+    animation within 0.1 mm (measured 0.05 mm; over 3 s it is 0.3 mm)."""
+    rig = layer_rig
+    layer = PhysicsLayer(rig, beta=1.0)
+    T = int(6 * FPS)
+    worst = 0.0
+    for k in range(T):
+        w = np.zeros(len(rig.names))
+        x = k / (T - 1)
+        w[rig.index("jawOpen")] = x * x * (3 - 2 * x)
+        M, _ = layer.step(w, np.eye(4), 1 / FPS)
+        worst = max(worst, float(np.abs(M - rig.evaluate(w)).max()))
+    assert worst <= 1e-4
