@@ -10,7 +10,8 @@ import pytest
 
 from physrig import CorrespondenceError
 from rig import CloneOptions, Rig, clone_rig
-from rig._cloning import cylindrical_projection, local_maps
+from rig._correspondence import cylindrical_projection
+from rig._transfer import local_maps
 from tests.characters import remesh
 
 #: Stable landmarks used as correspondences (eye and mouth corners, nose, brows, chin, cheeks).
