@@ -27,8 +27,8 @@ class TrackConfig:
         Which face to follow: 0 the largest.
     smoothing : bool
         Apply the One Euro filter.
-    min_cutoff, beta : float
-        The filter's parameters.
+    min_cutoff, filter_beta : float
+        The One Euro filter's cutoff at rest (Hz) and speed coefficient.
     """
 
     video: Path
@@ -38,7 +38,7 @@ class TrackConfig:
     face_index: int = 0
     smoothing: bool = True
     min_cutoff: float = 0.05
-    beta: float = 30.0
+    filter_beta: float = 30.0
 
 
 def run_track(config: TrackConfig):
@@ -57,7 +57,7 @@ def run_track(config: TrackConfig):
     with VideoSource(config.video) as probe:  # fails early on a file that is not a video
         fps = probe.fps
         total = probe.frame_count_hint
-    smoothing = OneEuroParams(min_cutoff=config.min_cutoff, beta=config.beta) if config.smoothing else None
+    smoothing = OneEuroParams(min_cutoff=config.min_cutoff, beta=config.filter_beta) if config.smoothing else None
     options = FaceTrackerOptions(face_index=config.face_index, smoothing=smoothing)
     with contextlib.ExitStack() as stack:
         advance = stack.enter_context(progress_bar("track", total))
