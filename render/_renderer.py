@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from physrig import GLPlatformError
+from physrig import GLPlatformError, UsageError
 from render import _gl
 
 @dataclass(frozen=True)
@@ -49,11 +49,11 @@ class RenderOptions:
 
     def __post_init__(self) -> None:
         if self.width < 16 or self.height < 16 or self.width > 8192 or self.height > 8192:
-            raise ValueError(f"frame size must be between 16 and 8192 pixels a side, found {self.width}x{self.height}")
+            raise UsageError(f"frame size must be between 16 and 8192 pixels a side, found {self.width}x{self.height}")
         if self.samples not in (0, 2, 4, 8):
-            raise ValueError(f"samples must be 0, 2, 4 or 8, found {self.samples}")
+            raise UsageError(f"samples must be 0, 2, 4 or 8, found {self.samples}")
         if self.shading not in ("pbr", "fast"):
-            raise ValueError(f"shading must be 'pbr' or 'fast', found {self.shading!r}")
+            raise UsageError(f"shading must be 'pbr' or 'fast', found {self.shading!r}")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from physrig import NoFaceError, RigFormatError
 from rig._rig import LandmarkEmbedding, Rig
 
 
@@ -165,7 +166,7 @@ class SubspaceFitter:
     def __post_init__(self):
         emb: LandmarkEmbedding = self.rig.embedding
         if emb is None:
-            raise ValueError("the rig has no landmark embedding; build one with `physrig embed`")
+            raise RigFormatError("the rig has no landmark embedding; build one with `physrig embed`")
         self.mask = emb.mask.copy()
         self.base = emb.points(self.rig.neutral, self.rig.faces)  # (L, 3)
         if self.offsets is not None:
@@ -215,7 +216,7 @@ class SubspaceFitter:
             ok, rvec, tvec = cv2.solvePnP(P, l[sel], self.K, None, rvec, tvec, useExtrinsicGuess=True,
                                           flags=cv2.SOLVEPNP_ITERATIVE)
         if not ok:
-            raise ValueError("the head pose could not be found from these landmarks")
+            raise NoFaceError("the head pose could not be found from these landmarks")
         return _rotation(rvec), tvec.ravel()
 
     def fit(self, landmarks: np.ndarray, start: FrameFit | None = None, steps: int | None = None) -> FrameFit:
@@ -227,13 +228,13 @@ class SubspaceFitter:
 
         Raises
         ------
-        ValueError
-            If fewer than six landmarks are usable.
+        NoFaceError
+            If fewer than six landmarks are usable, or no head pose projects onto them.
         """
         l = np.asarray(landmarks, dtype=np.float64)
         sel = self.mask & np.isfinite(l).all(axis=1)
         if sel.sum() < 6:
-            raise ValueError(f"only {int(sel.sum())} usable landmarks in this frame; at least 6 are needed")
+            raise NoFaceError(f"only {int(sel.sum())} usable landmarks in this frame; at least 6 are needed")
         opts = self.options
         prev = self._prev
         K_w = self.n_weights

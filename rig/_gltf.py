@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import InputNotFoundError, MeshFormatError
+from physrig import InputNotFoundError, MeshFormatError, UsageError
 from physrig.io import atomic_output
 from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig, part_material
@@ -114,10 +114,10 @@ def primitive_vertices(rig: Rig) -> np.ndarray:
 def _add_animation(gltf: dict, bins: _BinBuilder, animation: Animation, K: int) -> None:
     times = np.asarray(animation.times, dtype=np.float32)
     if times.ndim != 1 or len(times) == 0 or (len(times) > 1 and not (np.diff(times) > 0).all()):
-        raise ValueError("animation times must be a non-empty, increasing (T,) array")
+        raise UsageError("animation times must be a non-empty, increasing (T,) array")
     weights = np.asarray(animation.weights, dtype=np.float32)
     if weights.shape != (len(times), K):
-        raise ValueError(f"animation weights must be (T, {K}) = ({len(times)}, {K}), found {weights.shape}")
+        raise UsageError(f"animation weights must be (T, {K}) = ({len(times)}, {K}), found {weights.shape}")
     t = bins.add(times, "SCALAR", None, minmax=True)
     samplers = [{"input": t, "output": bins.add(weights.reshape(-1), "SCALAR", None), "interpolation": "LINEAR"}]
     channels = [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]

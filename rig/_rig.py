@@ -15,7 +15,7 @@ from importlib import resources
 
 import numpy as np
 
-from physrig import RigFormatError, UnknownExpressionError
+from physrig import RigFormatError, UnknownExpressionError, UsageError
 from rig._mesh import check_mesh
 
 
@@ -83,14 +83,14 @@ class LandmarkEmbedding:
     def __post_init__(self):
         L = len(self.triangle)
         if self.bary.shape != (L, 3) or self.mask.shape != (L,) or (self.contour is not None and len(self.contour) != L):
-            raise ValueError(f"the landmark embedding's arrays disagree on the landmark count ({L})")
+            raise RigFormatError(f"the landmark embedding's arrays disagree on the landmark count ({L})")
         if self.view_offsets is not None:
             yaw, pitch = self.view_yaw, self.view_pitch
             if yaw is None or pitch is None or len(yaw) < 2 or len(pitch) < 2 or (np.diff(yaw) <= 0).any() \
                     or (np.diff(pitch) <= 0).any() or self.view_offsets.shape != (len(yaw), len(pitch), L, 3):
-                raise ValueError("the landmark embedding's view grid is damaged")
+                raise RigFormatError("the landmark embedding's view grid is damaged")
         if self.motion is not None and self.motion.shape[:2] != (L, 3):
-            raise ValueError("the landmark embedding's motion has the wrong shape")
+            raise RigFormatError("the landmark embedding's motion has the wrong shape")
 
     def points(self, V: np.ndarray, F: np.ndarray) -> np.ndarray:
         """The landmarks' surface points (L, 3) on the mesh ``V`` (n, 3) / ``F`` (m, 3)."""
@@ -294,7 +294,7 @@ class Rig:
         """
         a = np.asarray(weights, dtype=np.float64)
         if a.shape[-1] != len(self.names):
-            raise ValueError(f"expected {len(self.names)} weights, found {a.shape[-1]}")
+            raise UsageError(f"expected {len(self.names)} weights, found {a.shape[-1]}")
         if a.ndim == 1:  # one frame (every frame of animate, twice): the sparse sum
             return self.neutral + (self._sparse_columns @ a).reshape(self.neutral.shape)
         return self.neutral + np.tensordot(a, self.deltas, axes=([-1], [0]))

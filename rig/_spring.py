@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from physrig import SimulationError
+from physrig import SimulationError, TetrahedralizationError, UsageError
 from rig._tetra import TetMesh, tet_edges, tet_volumes
 
 try:  # a sparse Cholesky factor is ~2x faster to back-substitute than SuperLU's LU
@@ -152,11 +152,11 @@ def build_spring_model(mesh: TetMesh, density: float = 1050.0, stiffness: float 
         m/s²; zero by default (the face's rest shape is the animation's).
     """
     if not density > 0:
-        raise ValueError(f"density must be positive, found {density}")
+        raise UsageError(f"density must be positive, found {density}")
     if not stiffness > 0:
-        raise ValueError(f"stiffness must be positive, found {stiffness}")
+        raise UsageError(f"stiffness must be positive, found {stiffness}")
     if not damping >= 0:
-        raise ValueError(f"damping must be zero or positive, found {damping}")
+        raise UsageError(f"damping must be zero or positive, found {damping}")
     N = len(mesh.X)
     if boundary is None:
         mask = mesh.layer == mesh.layer.max()
@@ -164,12 +164,12 @@ def build_spring_model(mesh: TetMesh, density: float = 1050.0, stiffness: float 
         b = np.asarray(boundary)
         if b.dtype == bool:
             if b.shape != (N,):
-                raise ValueError(f"a boundary mask must have one entry per node ({N}), found {b.shape}")
+                raise UsageError(f"a boundary mask must have one entry per node ({N}), found {b.shape}")
             mask = b.copy()
         else:
             b = b.astype(np.int64).ravel()
             if len(b) and (b.min() < 0 or b.max() >= N):
-                raise ValueError(f"boundary node indices must lie in [0, {N}), found [{b.min()}, {b.max()}]")
+                raise UsageError(f"boundary node indices must lie in [0, {N}), found [{b.min()}, {b.max()}]")
             mask = np.zeros(N, dtype=bool)
             mask[b] = True
     if not mask.any():
@@ -179,7 +179,7 @@ def build_spring_model(mesh: TetMesh, density: float = 1050.0, stiffness: float 
     X = mesh.X.copy()
     rest = np.linalg.norm(X[springs[:, 0]] - X[springs[:, 1]], axis=1)
     if (rest <= 1e-12).any():
-        raise ValueError("the tetrahedral mesh has coincident nodes (zero-length springs)")
+        raise TetrahedralizationError("the tetrahedral mesh has coincident nodes (zero-length springs)")
     return SpringModel(X, springs, rest, node_masses(X, mesh.T, density), float(stiffness), float(damping), mask,
                        np.asarray(gravity, dtype=np.float64))
 
@@ -241,9 +241,9 @@ class SpringIntegrator:
 
     def __init__(self, model: SpringModel, substeps: int = 1, iterations: int = 3, scheme: str = "bdf2"):
         if substeps < 1 or iterations < 1:
-            raise ValueError("substeps and iterations must be at least 1")
+            raise UsageError("substeps and iterations must be at least 1")
         if scheme not in ("bdf2", "euler"):
-            raise ValueError(f"scheme must be 'bdf2' or 'euler', found {scheme!r}")
+            raise UsageError(f"scheme must be 'bdf2' or 'euler', found {scheme!r}")
         self.scheme = scheme
         self.model = model
         self.substeps = int(substeps)
@@ -348,7 +348,7 @@ class SpringIntegrator:
         """
         m = self.model
         if not dt > 0:
-            raise ValueError(f"dt must be positive, found {dt}")
+            raise UsageError(f"dt must be positive, found {dt}")
         h = dt / self.substeps
         free, bound, G, GT = self._free, self._bound, self._G, self._GT_free
         x, v = state_in.x.copy(), state_in.v.copy()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from physrig import UsageError
 from tracking._detector import Detection, FaceDetector
 from tracking._filter import OneEuroFilter, OneEuroParams
 from tracking._landmarks import LandmarkModel, LandmarkResult
@@ -128,11 +129,11 @@ class FaceTracker:
 
         Raises
         ------
-        ValueError
+        UsageError
             If ``timestamp_ms`` does not increase from the previous call.
         """
         if self._last_ms is not None and timestamp_ms <= self._last_ms:
-            raise ValueError(f"timestamps must increase: {timestamp_ms} ms after {self._last_ms} ms")
+            raise UsageError(f"timestamps must increase: {timestamp_ms} ms after {self._last_ms} ms")
         self._last_ms = timestamp_ms
         result, faces, detected = None, [], False
         if self._last is not None:
