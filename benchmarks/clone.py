@@ -1,5 +1,5 @@
-"""Expression cloning: time and exactness of motion-vector transfer (the seed's method,
-with principal or the seed's surface frames) against deformation transfer, side by side.
+"""Expression cloning: time and exactness of motion-vector transfer (the method of
+Dinghuang Ji's Physical based Rigging, with principal or the paper's surface frames) against deformation transfer, side by side.
 
     .venv/bin/python benchmarks/clone.py [--repeats 5]
 
@@ -49,7 +49,7 @@ def main() -> None:
         "affine": (affine, P @ A.T + b,
                    lambda d: f"relative RMS {np.sqrt(((d - truth) ** 2).sum() / (truth ** 2).sum()):.2e}"),
     }
-    methods = {"mvt (principal frames)": CloneOptions(), "mvt (seed's surface frames)": CloneOptions(frames="surface"),
+    methods = {"mvt (principal frames)": CloneOptions(), "mvt (the paper's surface frames)": CloneOptions(frames="surface"),
                "dt (Sumner & Popović)": CloneOptions(method="dt")}
     print(f"{os.cpu_count()} cores; source {source.n_vertices} vertices, {len(source.names)} shapes; "
           f"affine target {len(V2)} vertices; median of {args.repeats}")

@@ -163,7 +163,7 @@ def _build_face_landmarker(out: Path, spec: dict, workdir: Path, wheelhouse: Pat
         with zipfile.ZipFile(io.BytesIO(task)) as bundle:
             for member in spec["members"]:
                 (out / member).write_bytes(bundle.read(member))
-        from tracking import convert_tflite_file  # the project's own converter (tracking issue)
+        from tracking import convert_tflite_file  # physrig's own converter (it needs onnx, imported here only)
 
         for member in spec["convert_to_onnx"]:
             convert_tflite_file(out / member, out / (Path(member).stem + ".onnx"))

@@ -1,4 +1,5 @@
-"""``physrig jiggle``: the seed's shaking belly — a filled body whose boundary is shaken."""
+"""``physrig jiggle``: the shaking belly of Dinghuang Ji's *Physical based Rigging* — a filled
+body whose boundary is shaken."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ class JiggleConfig:
     substeps, iterations : int
         Integrator steps per frame and local/global iterations per step.
     show_nodes : bool
-        Draw boundary nodes red and free nodes blue, as in the seed's figure.
+        Draw boundary nodes red and free nodes blue, as in the paper's figure.
     """
 
     output: Path

@@ -178,10 +178,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: found by the tracker)%(default).0s")
     c.add_argument("--preview", type=Path, default=None, metavar="MP4", help="also render source and clone side by side%(default).0s")
     c.add_argument("--method", choices=("mvt", "dt"), default="mvt",
-                   help="mvt: motion-vector transfer (the seed's); dt: deformation transfer (Sumner & Popović 2004)")
+                   help="mvt: motion-vector transfer (Noh & Neumann 2001, as Dinghuang Ji's Physical based Rigging uses it); dt: deformation transfer (Sumner & Popović 2004)")
     c.add_argument("--frames", choices=("principal", "surface"), default="principal",
                    help="local frames of the direction/magnitude adjustment: principal axes of the local warp "
-                        "(exact for affine warps) or the seed's normal + tangent with bounding-box ratios")
+                        "(exact for affine warps) or the paper's normal + tangent with bounding-box ratios")
     c.add_argument("--kernel", default="thin_plate_spline",
                    choices=("thin_plate_spline", "cubic", "quintic", "linear"), help="RBF kernel of the warp")
     c.add_argument("--scale", type=_positive(float), default=1.0, help="multiply the target's coordinates (0.01 for centimetres)")
@@ -195,8 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser("animate", formatter_class=fmt, help="video in, physically based animated face out (MP4, CSV, GLB, PC2)",
                         description="Track the face in a video, fit head pose and the 52 ARKit weights, drive the "
                                     "character (cloned from the default head when it has no shapes of its own), give "
-                                    "it physical secondary motion with a spring mesh, keep it natural with the seed's "
-                                    "energy (beta), render it and write the MP4 (input and render side by side), with "
+                                    "it physical secondary motion with a spring mesh, keep it natural with the physical-rigging "
+                                    "energy of Dinghuang Ji's Physical based Rigging (beta), render it and write the MP4 (input and render side by side), with "
                                     "optional Live Link Face CSV, animated GLB and PC2 point cache. Stages run "
                                     "concurrently; their results are cached, so a second run with another --beta does "
                                     "not track again. A report (timings, residuals, frames with no face) is written "
@@ -236,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run the stages one after another in one thread (the benchmark's baseline; slower)")
 
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
-                       description="The seed's shaking belly: a closed mesh (the built-in belly when none is given) "
+                       description="The shaking belly of Dinghuang Ji's Physical based Rigging: a closed mesh (the built-in belly when none is given) "
                                    "filled with tetrahedra, every tetrahedron edge a spring; its boundary nodes are "
                                    "shaken for the first half of the clip, then held, and the free nodes jiggle.")
     j.add_argument("mesh", nargs="?", type=Path, default=None, help="closed mesh (.obj, .glb, rig) (default: a built-in belly)%(default).0s")

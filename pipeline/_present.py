@@ -1,17 +1,15 @@
 """The picture end of ``physrig animate``: render, composite, encode (MP4 and PC2) — in a
 process of its own.
 
-Threads of one process share the GIL. Measured on 2 cores: the spring step and the
-render, each alone 9.6 and 12.2 ms a frame, took 16.7 and 17.1 ms run side by side in
-two threads, and 10.5 and 12.9 ms in two processes. So ``physrig animate`` runs this end
-in a child process (a fresh interpreter, so that no lock or OpenGL state is inherited and
+Threads of one process share the GIL: the spring step and the render, run side by side
+in two threads, each take far longer than alone, and hardly longer in two processes. So
+``physrig animate`` runs this end in a child process (a fresh interpreter, so that no lock or OpenGL state is inherited and
 no main module is imported again), fed one :class:`Shot` a frame through a pipe, at most a
 few in flight, and answering each with an acknowledgement; the sequential baseline runs
 the same :class:`Presenter` in-process.
 
-The left panel (the input frame, 0.9 MB at 640x480) does not go through the pipe: pickling
-it and writing it in 64 KB pieces cost 2.2 ms of CPU a frame between the two ends. The
-parent copies it into a slot of a shared memory file (an anonymous ``memfd`` the child
+The left panel (the input frame) does not go through the pipe, where pickling it and
+writing it in pieces would cost both ends CPU time every frame. The parent copies it into a slot of a shared memory file (an anonymous ``memfd`` the child
 inherits, one slot per shot in flight; nothing to clean up if either end dies) and sends the
 slot's number; a slot is written again only once its shot has been acknowledged.
 
@@ -159,9 +157,7 @@ class Presenter:
 
         s = self.spec
         # One x264 thread: the other stages fill the cores; one thread costs the least CPU.
-        # "ultrafast": 3.8-5.0 against 8.1-9.9 ms of CPU a 1280x480 frame for "superfast", at
-        # the same quality (PSNR 40.4 against 40.0 dB at CRF 20) in 1.7x the bytes; the whole
-        # command 7% faster on 2 cores (three alternated runs of a 10-s clip).
+        # "ultrafast": half the CPU time of "superfast" at the same quality, for more bytes.
         self._writers["mp4"] = Mp4Writer(s.video, s.fps, s.size[0], s.size[1], crf=20, preset="ultrafast", threads=1)
         if s.pc2 is not None:
             self._writers["pc2"] = Pc2Writer(s.pc2, len(s.order), s.fps)
@@ -282,9 +278,8 @@ class PresenterProcess:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[1])  # where the packages are, however physrig was started
         env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        # llvmpipe rasterizes in the rendering thread itself: its own threads cost a third
-        # more CPU time a frame (measured in this process fed alone: about 32 against 24 ms
-        # for render + encode), and the other stages keep the cores busy anyway.
+        # llvmpipe rasterizes in the rendering thread itself: its own threads cost more CPU
+        # time a frame, and the other stages keep the cores busy anyway.
         env.setdefault("LP_NUM_THREADS", "0")
         self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()),
                                           str(self._panels_fd)],
@@ -402,6 +397,6 @@ if __name__ == "__main__":
 
     _child(Connection(int(sys.argv[1])), int(sys.argv[2]))
     # Everything is written, renamed or deleted and the OpenGL context is gone: the
-    # interpreter's own teardown (pyrender's and OpenGL's modules, ~0.25 s the parent
-    # waits for at the end of every run) has nothing left to do.
+    # interpreter's own teardown (pyrender's and OpenGL's modules, which the parent would
+    # wait for) has nothing left to do.
     os._exit(0)

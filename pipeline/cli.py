@@ -201,8 +201,8 @@ def entry() -> None:
 
     When main returns, every output is written and closed and every thread of ours has
     ended; what remains is the interpreter's teardown of the native libraries (onnxruntime,
-    OpenCV, FFmpeg, OpenBLAS: 0.2-0.35 s on 2 cores at the end of every command), which has
-    nothing left to write. It is skipped, after flushing what was printed. (An exception
+    OpenCV, FFmpeg, OpenBLAS: a noticeable part of a short command), which has nothing left
+    to write. It is skipped, after flushing what was printed. (An exception
     out of main, ``--help`` included, exits the ordinary way.)
     """
     code = main()

@@ -13,7 +13,7 @@ FREE_RGB = (40, 90, 230)
 
 def draw_nodes(color: np.ndarray, depth: np.ndarray, camera: Camera, points: np.ndarray, boundary: np.ndarray,
                radius: int = 2, tolerance: float = 0.004) -> np.ndarray:
-    """Dots for simulation nodes: boundary red, free blue (the seed's figure), in place.
+    """Dots for simulation nodes: boundary red, free blue (as in the figures of Dinghuang Ji's *Physical based Rigging*), in place.
 
     Parameters
     ----------
@@ -50,8 +50,7 @@ _DOT = ((0, 0, 1.0), (-1, 0, 0.6), (1, 0, 0.6), (0, -1, 0.6), (0, 1, 0.6),
 def draw_landmarks(color: np.ndarray, points: np.ndarray, rgb=(60, 230, 90)) -> np.ndarray:
     """Anti-aliased dots at ``points`` (n, 2) frame pixels on ``color`` (H, W, 3) uint8, in
     place; NaN points and points off the frame skipped. Vectorized (a 3x3 coverage stamp
-    blended at every point at once): 478 landmarks cost about 0.1 ms, against 2-4 ms for
-    as many cv2.circle calls."""
+    blended at every point at once), far cheaper than as many cv2.circle calls."""
     h, w = color.shape[:2]
     p = points[np.isfinite(points).all(axis=1)]
     x, y = np.floor(p[:, 0]).astype(np.int64), np.floor(p[:, 1]).astype(np.int64)

@@ -5,27 +5,27 @@ Imported only through :func:`render._gl.load`, after the OpenGL platform is chos
 1. Stable shader cache. pyrender keys its shader programs by
    ``OpenGL.contextdata.getContext()``; under OSMesa PyOpenGL returns a new object on
    every call, so every frame misses the cache, compiles the shaders again and leaks
-   (about 3.4 MB a frame). A renderer here owns exactly one context, so the key is the
+   megabytes. A renderer here owns exactly one context, so the key is the
    shader files and defines alone.
 2. Anti-aliasing as a choice. pyrender always renders offscreen (EGL) into a 4× MSAA
-   framebuffer (about 48 ms against 28 ms for 640×480 on llvmpipe); the sample count
+   framebuffer, which on llvmpipe costs most of a frame's time again; the sample count
    here is a parameter, 0 meaning none.
 3. Cheaper shading, as a choice: ``render/shaders/mesh.frag`` (Lambert + normalized
-   Blinn-Phong) in place of pyrender's metallic-roughness shader of the same name, about
-   half the time of a face frame on llvmpipe; parts with a broad highlight (rough, not
-   metallic) are lit per vertex (``PER_VERTEX_LIGHTING``, ``render/shaders/mesh.vert``),
-   which takes another ~40% off the face frame (the skin is most of the pixels).
+   Blinn-Phong) in place of pyrender's metallic-roughness shader of the same name, far
+   cheaper on llvmpipe; parts with a broad highlight (rough, not metallic) are lit per
+   vertex (``PER_VERTEX_LIGHTING``, ``render/shaders/mesh.vert``), cheaper again (the skin
+   is most of the pixels).
 4. :func:`update_vertices` rewrites a primitive's vertex buffer with ``glBufferSubData``:
    pyrender uploads buffers once, so assigning ``primitive.positions`` later has no
    effect on what is drawn.
 5. Lights in a fixed order (:class:`Scene`): pyrender keeps a scene's lights in a set and
    binds them in its iteration order, which follows the nodes' memory addresses; the
    shader then sums the lights in another order in each renderer, and a few pixels a
-   frame came out one level apart (which the landmark model turned into 0.2 px, and two
-   builds of a landmark embedding into 0.2-0.6 mm).
+   frame came out one level apart (which the landmark model turned into sub-pixel
+   differences, and two builds of a landmark embedding into different ones).
 6. Uniforms set only when they change (:class:`_Program`): pyrender sets every uniform of
-   every primitive on every frame (about 110 a face frame, each a location lookup and a
-   call through PyOpenGL's wrappers, ~2 ms of Python); a program keeps its uniforms'
+   every primitive on every frame (each a location lookup and a call through PyOpenGL's
+   wrappers, milliseconds of Python a frame); a program keeps its uniforms'
    values, so one that is unchanged since it was last set need not be set again.
 """
 

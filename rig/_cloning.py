@@ -41,12 +41,12 @@ class CloneOptions:
     Attributes
     ----------
     method : str
-        ``"mvt"`` (the seed's motion-vector transfer) or ``"dt"`` (deformation transfer).
+        ``"mvt"`` (motion-vector transfer, the paper's method) or ``"dt"`` (deformation transfer).
     frames : str
         The local frames of the direction and magnitude adjustment. ``"principal"``: the
         principal axes of the local deformation (singular vectors of the 2-ring's best
         linear map, so the per-axis size ratio is exact for any locally affine warp);
-        ``"surface"``: the seed's literal choice, normal plus a tangent towards the first
+        ``"surface"``: the paper's literal choice, normal plus a tangent towards the first
         neighbour, with per-axis bounding-box ratios.
     kernel : str
         Kernel of scipy's ``RBFInterpolator`` for the warp (``thin_plate_spline``,

@@ -85,7 +85,7 @@ class SurfaceIndex:
         order = np.argsort(inverse, kind="stable")
         self._owners = owner[order]
         self._start = np.searchsorted(inverse[order], np.arange(len(first) + 1))
-        from scipy.spatial import cKDTree  # here: scipy.spatial costs every command ~0.2 s to import
+        from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import, and few commands need it
 
         self._tree = cKDTree(points[first])
         self.h = float((edge / steps).max()) / np.sqrt(3.0) if len(edge) else 0.0

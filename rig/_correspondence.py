@@ -137,7 +137,7 @@ def surface_map(D: np.ndarray, F: np.ndarray, T: np.ndarray, T_normals: np.ndarr
                 centre: np.ndarray, max_angle_deg: float = 60.0, max_distance: float = 0.015) -> SurfaceMap:
     """Dense correspondence of the target vertices ``T`` (n, 3) on the deformed source ``D``.
 
-    Cylindrical projection first (step 3 of the seed); the nearest surface point where the
+    Cylindrical projection first (step 3 of the paper's expression cloning); the nearest surface point where the
     target's normal ``T_normals`` (n, 3) is more than ``max_angle_deg`` from the cylinder's
     radial direction, where the ray meets no triangle, or where the ray's point is much
     farther than the nearest one (a fold of the surface in between).

@@ -6,7 +6,7 @@ For frame t, with landmark j embedded at barycentric point b_j of the rig,
 
     min_{R,t,a}  Σ_j w_j |π(K (R p_j(a) + t)) - l_tj|²  +  λ|a|²  +  μ|a - a_{t-1}|²,   0 <= a <= 1
 
-(DESIGN.md, "Subspace fit"), solved by alternating the pose (Levenberg-Marquardt PnP,
+(docs/design.md, "Subspace fit"), solved by alternating the pose (Levenberg-Marquardt PnP,
 warm-started from the last frame) and the weights (a box-constrained quadratic program
 on the projection linearized at the current shape), a few rounds a frame. Residuals are
 measured in face sizes, so λ and μ do not depend on the video's resolution.
@@ -308,8 +308,8 @@ class SubspaceFitter:
                 continue
             # Linear residual in x = [omega, dt, a_new]: J_pose x_pose + J_a a_new + (r - J_a a).
             c = r - J[:, 6:] @ a
-            # JᵀWJ, most of a step's time, in single precision (a quarter faster; its rounding,
-            # ~1e-7 of H, is far below the priors it is added to).
+            # JᵀWJ, most of a step's time, in single precision (faster; its rounding, ~1e-7 of
+            # H, is far below the priors it is added to).
             J32 = J.astype(np.float32)
             Jw = J32 * sw32[:, None]
             H = (Jw.T @ J32).astype(np.float64)

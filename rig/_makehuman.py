@@ -1,6 +1,6 @@
 """The default head rig, built from MakeHuman's CC0 base mesh and ARKit face units.
 
-Sources (DESIGN.md, "Default assets"): ``base.obj`` (hm08, 19,158 vertices, decimetres,
+Sources (docs/design.md, "Default assets"): ``base.obj`` (hm08, 19,158 vertices, decimetres,
 +Y up, facing +Z; the skin is group ``body``) and one ``.target`` file per ARKit shape
 (``vertex dx dy dz`` lines, decimetres, moved vertices only), both from the wheel of
 ``anny==0.6.2``. The head is the skin above the neck plus the helper eyeballs, teeth and

@@ -100,7 +100,7 @@ class VertexNormals:
     """:func:`vertex_normals` of one triangulation, for many vertex positions (a deforming
     mesh, normals every rendered frame): the sum over each vertex's triangles is a sparse
     (n, m) matrix built once, and the cross products are taken coordinate by coordinate
-    on contiguous columns (about half the time of ``np.cross`` and ``np.bincount``).
+    on contiguous columns (faster than ``np.cross`` and ``np.bincount``).
 
     Parameters
     ----------
@@ -134,8 +134,8 @@ class VertexNormals:
 
 
 def unique_rows(a: np.ndarray, return_inverse: bool = False, return_counts: bool = False):
-    """``np.unique(a, axis=0, ...)`` for rows of non-negative integers (edges, faces), several
-    times faster: each row becomes one int64 key (its entries as digits in base ``max + 1``),
+    """``np.unique(a, axis=0, ...)`` for rows of non-negative integers (edges, faces), faster:
+    each row becomes one int64 key (its entries as digits in base ``max + 1``),
     whose order is the rows' lexicographic order, so the result is the same.
 
     Returns the unique rows, then the inverse (1-D) and the counts when asked for.

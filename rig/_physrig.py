@@ -1,6 +1,6 @@
-"""The seed's physical-rigging energy: the simulated face, kept natural by the blendshape subspace.
+"""The physical-rigging energy: the simulated face, kept natural by the blendshape subspace.
 
-    E(M, a) = ||M - (M0 + sum_i a_i B_i)||^2 + beta ||M - M_spring||^2      (the seed, "Physical based Rigging")
+    E(M, a) = ||M - (M0 + sum_i a_i B_i)||^2 + beta ||M - M_spring||^2      (Dinghuang Ji, *Physical based Rigging*)
 
 Per frame, with the simulated surface ``M_spring``: ``a* = argmin_a ||B(a) - M_spring||^2``
 over ``0 <= a <= 1`` (a bounded least-squares, its Gram matrix factored once), then
@@ -71,7 +71,7 @@ def _beta_regions(rig: Rig, spec: dict) -> np.ndarray:
 
 
 class PhysicalRigging:
-    """Minimizes the seed's energy frame by frame for one rig.
+    """Minimizes the physical-rigging energy frame by frame for one rig.
 
     Parameters
     ----------

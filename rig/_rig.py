@@ -302,8 +302,8 @@ class Rig:
     @functools.cached_property
     def sparse_deltas(self):
         """The deltas as a sparse (K, 3n) matrix (scipy CSR), rows the shapes: a shape moves
-        a region of the face (the default head's: a fifth of the vertices each), so sums over
-        them read about a third of the memory of the dense (K, n, 3) array."""
+        a region of the face, so sums over them read a fraction of the memory of the dense
+        (K, n, 3) array."""
         import scipy.sparse as sp
 
         return sp.csr_matrix(self.deltas.reshape(len(self.names), -1))

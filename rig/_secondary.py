@@ -1,4 +1,4 @@
-"""Physical secondary motion of an animated surface (Kozlov et al. 2017, as DESIGN.md puts it).
+"""Physical secondary motion of an animated surface (Kozlov et al. 2017, as docs/design.md puts it).
 
 Each frame's rest shape is that frame's blendshape pose: the spring rest lengths are
 measured on it, and the boundary nodes (the layer on the skull) are placed on it and

@@ -28,7 +28,7 @@ def icosphere(subdivisions: int = 3) -> tuple[np.ndarray, np.ndarray]:
 
 
 def belly(subdivisions: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """A belly-like closed body (the seed's shaking belly): a bulge facing +Z on a flat back.
+    """A belly-like closed body (the shaking belly of Dinghuang Ji's *Physical based Rigging*): a bulge facing +Z on a flat back.
 
     Returns
     -------

@@ -178,7 +178,7 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
         count[sel] += 1
     offsets = np.where(count[:, None] > 0, acc / np.maximum(count, 1)[:, None], 0.0)
     # The nearest neighbours of a few hundred points: all their distances (no k-d tree,
-    # whose import alone would cost the warm-up 0.2 s).
+    # whose import alone would lengthen the warm-up).
     d2 = np.sum((fitter.base[:, None] - fitter.base[None]) ** 2, axis=2)
     nn = np.argpartition(d2, min(neighbours, len(d2)) - 1, axis=1)[:, :neighbours]
     return offsets[nn].mean(axis=1)

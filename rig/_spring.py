@@ -1,4 +1,5 @@
-"""The spring mesh (Platt & Badler 1981, as the seed builds it) and its implicit integrator.
+"""The spring mesh (Platt & Badler 1981, as Dinghuang Ji's *Physical based Rigging* builds it)
+and its implicit integrator.
 
 Every node of a tetrahedral mesh is a particle, every tetrahedron edge a spring. A
 tetrahedron's mass ``ρ·V`` is shared evenly by its four nodes; all springs share one
@@ -40,7 +41,7 @@ import scipy.sparse as sp
 from physrig import SimulationError, TetrahedralizationError, UsageError
 from rig._tetra import TetMesh, tet_edges, tet_volumes
 
-try:  # a sparse Cholesky factor is ~2x faster to back-substitute than SuperLU's LU
+try:  # a sparse Cholesky factor back-substitutes faster than SuperLU's LU
     from cholespy import CholeskySolverD, MatrixType
 except ImportError:  # pragma: no cover - cholespy is a dependency; SuperLU is the fallback
     CholeskySolverD = None
@@ -219,7 +220,8 @@ def _rigid_fit(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class SpringIntegrator:
-    """Implicit-Euler local/global steps for a :class:`SpringModel`.
+    """Implicit local/global steps for a :class:`SpringModel`: BDF2 by default, implicit
+    Euler as an option (the module's notes).
 
     The system matrix for a step ``h`` is built and factored once and kept (one per
     distinct ``h``); each iteration costs one local projection of the springs and one

@@ -79,8 +79,8 @@ class TetMesh:
 
 def tet_volumes(X: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Signed volumes ``det(b - a, c - a, d - a) / 6`` of tetrahedra ``(a, b, c, d)``, (M,) float64."""
-    # Coordinate by coordinate on contiguous columns: several times faster than gathering
-    # rows for np.cross (it runs twice a simulated frame on ~26,000 tetrahedra).
+    # Coordinate by coordinate on contiguous columns, faster than gathering rows for
+    # np.cross: it runs twice every simulated frame.
     x, y, z = np.ascontiguousarray(np.asarray(X, dtype=np.float64).T)
     a, b, c, d = T.T
     bx, by, bz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
@@ -148,7 +148,7 @@ def self_intersections(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     Candidates come from a k-d tree on the triangles' centroids; each is decided by six
     segment-triangle tests (each edge of one against the other, Möller-Trumbore).
     """
-    from scipy.spatial import cKDTree  # here: scipy.spatial costs every command ~0.2 s to import
+    from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import, and few commands need it
 
     tri = V[F]
     centre = tri.mean(axis=1)

@@ -37,13 +37,13 @@ def _neighbourhoods(F: np.ndarray, n: int, rings: int = 2) -> tuple[np.ndarray, 
 
 def local_maps(S: np.ndarray, D: np.ndarray, F: np.ndarray, frames: str = "principal") -> np.ndarray:
     """Per-vertex linear maps (n, 3, 3) turning a source motion vector into the deformed
-    source's: ``M' = S_xyz . (W_D R) . (O_W R) . M`` (the seed's motion-vector transfer).
+    source's: ``M' = S_xyz . (W_D R) . (O_W R) . M`` (motion-vector transfer, Noh & Neumann 2001).
 
     ``frames="principal"``: the frames are the principal axes of the 2-ring's best linear
     map ``J`` (``ΔD ≈ J ΔS``, least squares), ``J = U Σ Vᵀ``: ``O_W R = Vᵀ``, ``W_D R = U`` and
     the size ratios ``S = Σ`` (clamped to a factor 5 of their median; where the 2-ring is
     planar, the normal's ratio is the mean of the in-plane ones). ``frames="surface"``:
-    the seed's literal frames (vertex normal, tangent towards the first neighbour) and
+    the paper's literal frames (vertex normal, tangent towards the first neighbour) and
     per-axis ratios of the 2-ring's bounding boxes in them.
 
     Parameters

@@ -62,7 +62,7 @@ def rbf_warp(source: np.ndarray, target: np.ndarray, kernel: str = "thin_plate_s
     """
     check_correspondences(source, target)
     try:
-        from scipy.interpolate import RBFInterpolator  # here: its import (with scipy.optimize) costs every command 0.1-0.16 s
+        from scipy.interpolate import RBFInterpolator  # here: slow to import (scipy.optimize), and few commands need it
 
         rbf = RBFInterpolator(np.asarray(source, float), np.asarray(target, float) - source,
                               kernel=kernel, epsilon=epsilon, degree=1)

@@ -35,8 +35,8 @@ __all__ = [
     "weighted_nms",
 ]
 
-#: The converter, imported on first use: it needs ``onnx`` (0.65 s to import, most of it
-#: ml_dtypes), which nothing else at run time does.
+#: The converter, imported on first use: it needs ``onnx`` (slow to import), which nothing
+#: else at run time does.
 _CONVERTER = {"SUPPORTED_TFLITE_OPS": "SUPPORTED", "convert_tflite": "convert_tflite",
               "convert_tflite_file": "convert_tflite_file"}
 

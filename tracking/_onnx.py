@@ -16,8 +16,8 @@ def session(path: Path, threads: int | None = None, spin: bool = True) -> ort.In
 
     ``ORT_ENABLE_ALL`` includes the NCHWc layout pass, which blocks the convolutions for
     the CPU's vector width; the converter writes PReLUs and channel pads as convolutions so
-    that the whole network stays blocked (landmark model, 2 cores: 3.3 ms, against 7.2 ms
-    with element-wise PReLUs and EXTENDED).
+    that the whole network stays blocked (element-wise PReLUs would break the layout at
+    every one, with a reorder each side).
 
     ``spin=False`` stops idle intra-op threads from spin-waiting between runs: right when
     other stages (rendering, encoding) share the cores, as in ``physrig animate``.

@@ -9,12 +9,12 @@ constants is folded into float32 initializers.
 PRELU with a per-channel alpha on an NCHW tensor is emitted as two depthwise 1x1
 convolutions, ``x + Conv(Relu(Conv(x, -1)), 1 - alpha)`` (= ``x + (alpha - 1) * Min(x, 0)``):
 onnxruntime fuses the Relu and the Add into the convolutions and, with ORT_ENABLE_ALL,
-keeps the whole network in its blocked NCHWc layout. The element-wise form DESIGN.md
-names, ``Relu(x) + alpha * Min(x, 0)`` (about 1.7x faster than ORT's PRelu), breaks that
-layout at every PReLU: 2x69 reorders, and the landmark model took 7.2 ms against 4.6 ms
-(2 cores). Other PReLUs take the element-wise form, one op shorter. For the same reason a
-PAD that only adds zero channels (the residual blocks' widening) is a 1x1 convolution by an
-identity embedding: 3.3 ms, no reorder left inside the network.
+keeps the whole network in its blocked NCHWc layout. The element-wise form
+``Relu(x) + alpha * Min(x, 0)`` (faster than ORT's own PRelu) breaks that layout at every
+PReLU, with a reorder on each side. Other PReLUs take the element-wise form, one op
+shorter. For the same reason a PAD that only adds zero channels (the residual blocks'
+widening) is a 1x1 convolution by an identity embedding: no reorder is left inside the
+network (docs/design.md, "The converter").
 """
 
 from __future__ import annotations

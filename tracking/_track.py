@@ -19,7 +19,7 @@ TRACK_FORMAT_VERSION = 1
 
 @dataclass(frozen=True)
 class Track:
-    """Landmarks of one face through a video (DESIGN.md, "Data conventions").
+    """Landmarks of one face through a video (docs/design.md, "Data conventions").
 
     Attributes
     ----------

@@ -79,8 +79,8 @@ def test_deformation_transfer_on_the_affine_remeshed_target(source):
     assert np.sqrt((err ** 2).sum() / (truth ** 2).sum()) <= 0.03
 
 
-def test_the_seeds_surface_frames_are_exact_for_a_similarity(source):
-    """With the seed's literal frames (normal + tangent, bounding-box ratios), a rotation
+def test_the_papers_surface_frames_are_exact_for_a_similarity(source):
+    """With the paper's literal frames (normal + tangent, bounding-box ratios), a rotation
     with a uniform scale is transferred exactly: the boxes scale by s on every axis."""
     th = np.radians(30.0)
     s = 1.2
