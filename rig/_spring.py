@@ -227,6 +227,11 @@ class SpringIntegrator:
     distinct ``h``); each iteration costs one local projection of the springs and one
     back-substitution.
 
+    A new term of the local/global solve (a volume or strain constraint, as in Bouaziz et
+    al. 2014's projective dynamics) adds its constant weight matrix to :meth:`_system` and
+    its projection's right-hand side to :meth:`_local`: the global step solves the system
+    with the sum of the terms' right-hand sides.
+
     Parameters
     ----------
     model : SpringModel
@@ -264,6 +269,7 @@ class SpringIntegrator:
         self._factors: dict[float, tuple[_Factor, sp.csr_matrix]] = {}
 
     def _system(self, h: float) -> tuple[_Factor, sp.csr_matrix]:
+        """The factored free-free block of ``M/h² + (k + c/h) L`` and its free-boundary block."""
         key = round(h, 15)
         if key not in self._factors:
             m = self.model
@@ -308,6 +314,23 @@ class SpringIntegrator:
         if self._objective(carried, carried_springs, y, kr, he) < self._objective(guess, springs, y, kr, he):
             return carried, carried_springs
         return guess, springs
+
+    def _local(self, springs: tuple[np.ndarray, np.ndarray], e_n: np.ndarray, kr: np.ndarray, ch: float) -> np.ndarray:
+        """The local step's right-hand side (free nodes, 3): each spring projected onto its
+        rest length, ``Gᵀ (k r/|e| + c/h' (e_n·e)/|e|²) e``, from the springs' vectors and
+        lengths ``springs`` at the iterate and ``e_n`` at the step's start."""
+        e, length = springs
+        collapsed = length <= 1e-12
+        if collapsed.any():  # a collapsed spring keeps its direction from the last step
+            e = e.copy()
+            e[collapsed] = e_n[collapsed]
+            length = np.sqrt(np.einsum("ij,ij->i", e, e))
+        inv = 1.0 / length
+        if ch:
+            scale = inv * (kr + ch * np.einsum("ij,ij->i", e_n, e) * inv)
+        else:
+            scale = kr * inv
+        return self._GT_free @ (scale[:, None] * e)
 
     def rest_lengths(self, x: np.ndarray) -> np.ndarray:
         """Spring lengths (S,) of a rest shape ``x`` (N, 3), for :meth:`step`'s ``rest_length``.
@@ -384,20 +407,11 @@ class SpringIntegrator:
             fixed_rhs = (m.mass[free, None] / he ** 2) * y[free] + ch * (self._L_free @ base) - A_fb @ xb
             if ch:
                 fixed_rhs -= ch * (GT @ e_n)
-            xk, (e, length) = self._initial_guess(x, y, x[bound], xb, kr, he)
+            xk, springs = self._initial_guess(x, y, x[bound], xb, kr, he)
             for it in range(self.iterations):
-                if it:  # local step: each spring projected onto its rest length
-                    e, length = self._spring_vectors(xk)
-                collapsed = length <= 1e-12
-                if collapsed.any():  # a collapsed spring keeps its direction from the last step
-                    e[collapsed] = e_n[collapsed]
-                    length = np.sqrt(np.einsum("ij,ij->i", e, e))
-                inv = 1.0 / length
-                if ch:
-                    scale = inv * (kr + ch * np.einsum("ij,ij->i", e_n, e) * inv)
-                else:
-                    scale = kr * inv
-                xk[free] = factor.solve(fixed_rhs + GT @ (scale[:, None] * e))  # global step
+                if it:
+                    springs = self._spring_vectors(xk)
+                xk[free] = factor.solve(fixed_rhs + self._local(springs, e_n, kr, ch))  # global step
             if not np.isfinite(xk).all():
                 raise SimulationError(
                     f"the spring mesh blew up (non-finite positions) in a step of {h:.4g} s at stiffness "

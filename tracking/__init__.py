@@ -6,7 +6,7 @@ from tracking._filter import OneEuroFilter, OneEuroParams
 from tracking._geometry import Roi
 from tracking._landmarks import LandmarkModel, LandmarkResult
 from tracking._track import Track, load_track, save_track, track_video
-from tracking._tracker import TRACKER_REVISION, FaceTracker, FaceTrackerOptions, FaceTrackerResult
+from tracking._tracker import TRACKER_REVISION, FaceTracker, FaceTrackerOptions, FaceTrackerResult, Tracker
 from tracking._video import Frame, VideoSource
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "SUPPORTED_TFLITE_OPS",
     "TRACKER_REVISION",
     "Track",
+    "Tracker",
     "VideoSource",
     "convert_tflite",
     "convert_tflite_file",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -86,6 +87,19 @@ class FaceTrackerResult:
 
 #: Bumped when the tracking loop's results change (caches of tracks made by an older loop are not reused).
 TRACKER_REVISION = 2
+
+
+class Tracker(Protocol):
+    """What physrig asks of a face tracker (:class:`FaceTracker` is the one it has): the
+    landmarks of each frame, fed in timestamp order, in FaceMesh's 478-point order and
+    frame pixels — the order the rigs' landmark embeddings are measured in
+    (``pipeline/_embed.py``). A tracker with other landmarks needs embeddings of its own."""
+
+    def detect_for_video(self, frame: np.ndarray, timestamp_ms: float) -> FaceTrackerResult:
+        """Track the face in ``frame`` (H, W, 3) uint8 RGB at ``timestamp_ms`` (increasing)."""
+
+    def close(self) -> None:
+        """Release the models."""
 
 
 class FaceTracker:
