@@ -13,7 +13,7 @@ STAMP  := $(VENV)/.physrig-installed
 # fitted, cloned onto a second character (MediaPipe's canonical face), simulated, side by
 # side in out/demo.mp4, with the animation as GLB and Live Link Face CSV.
 demo: setup
-	$(BIN)/physrig synth -o out/demo_performance --seconds 6 --neutral-seconds 1 --seed 7
+	$(BIN)/physrig synth -o out/demo_performance --seconds 6 --neutral-seconds 1 --random-state 7
 	$(BIN)/physrig animate out/demo_performance/video.mp4 --character canonical-face -o out/demo.mp4 \
 		--glb out/demo.glb --csv out/demo.csv
 

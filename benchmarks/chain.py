@@ -45,7 +45,7 @@ def main() -> None:
     clips = []
     for seed in args.seeds:
         d = work / f"seed{seed}"
-        for cmd in (["synth", "-o", d, "--seconds", args.seconds, "--neutral-seconds", 1, "--seed", seed],
+        for cmd in (["synth", "-o", d, "--seconds", args.seconds, "--neutral-seconds", 1, "--random-state", seed],
                     ["track", d / "video.mp4", "-o", d / "track.npz"]):
             subprocess.run([sys.executable, "-m", "pipeline", *map(str, cmd)], check=True, capture_output=True)
         clips.append((seed, load_track(d / "track.npz"), dict(np.load(d / "truth.npz"))))

@@ -146,7 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     sy.add_argument("--seconds", type=_positive(float), default=3.0, help="length")
     sy.add_argument("--fps", type=_positive(float), default=30.0, help="frames per second")
     sy.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
-    sy.add_argument("--seed", type=int, default=0, help="random seed of the performance")
+    sy.add_argument("--random-state", dest="seed", metavar="N", type=int, default=0,
+                    help="which random performance: each number gives another, the same one every time")
+    sy.add_argument("--seed", dest="seed", type=int, default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # its first name
     sy.add_argument("--yaw", type=_non_negative(float), default=30.0, help="head turn amplitude, degrees")
     sy.add_argument("--pitch", type=_non_negative(float), default=20.0, help="head nod amplitude, degrees")
     sy.add_argument("--noise", type=_non_negative(float), default=0.0, help="pixel noise (standard deviation, levels)")

@@ -17,7 +17,7 @@ def chain(tmp_path_factory):
     from tests.conftest import run_physrig
 
     d = tmp_path_factory.mktemp("chain")
-    proc = run_physrig("synth", "-o", d, "--seconds", "3", "--neutral-seconds", "1", "--seed", "3")
+    proc = run_physrig("synth", "-o", d, "--seconds", "3", "--neutral-seconds", "1", "--random-state", "3")
     assert proc.returncode == 0, proc.stderr
     proc = run_physrig("track", d / "video.mp4", "-o", d / "track.npz")
     assert proc.returncode == 0, proc.stderr
