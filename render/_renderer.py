@@ -200,7 +200,7 @@ class FaceRenderer:
 
     def __init__(self, rest, faces, face_part, part_names, options: RenderOptions = RenderOptions(),
                  camera: Camera | None = None, depth: bool = True):
-        from rig import VertexNormals, part_material  # rig is an earlier stage: render may use it
+        from rig import VertexNormals, part_material
 
         ext = _gl.load()
         self.platform = _gl.choose_platform()
