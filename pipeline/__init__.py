@@ -1,4 +1,6 @@
-"""Pipeline: the ``physrig`` command line, configuration, assets, progress and exports.
+"""Pipeline: the ``physrig`` command line and the commands it runs, each a typed config and a
+``run_*`` function (everything the command line does, the Python API does), with the
+assets, the landmark embedding, the stage cache and progress.
 
 The names below are loaded on first use: ``python -m pipeline`` and the render process
 (``python -m pipeline._present``) import only the modules they need.
@@ -17,10 +19,24 @@ _WHERE = {
     "build_embedding": "pipeline._embed",
     "default_embedded_rig": "pipeline._embed",
     "ensure_embedding": "pipeline._embed",
+    "EmbedConfig": "pipeline._embed",
+    "run_embed": "pipeline._embed",
     "PreviewConfig": "pipeline._preview",
     "expression_schedule": "pipeline._preview",
     "head_turn": "pipeline._preview",
     "run_preview": "pipeline._preview",
+    "TrackConfig": "pipeline._track",
+    "run_track": "pipeline._track",
+    "SolveConfig": "pipeline._solve",
+    "run_solve": "pipeline._solve",
+    "SynthConfig": "pipeline._synth",
+    "run_synth": "pipeline._synth",
+    "CloneConfig": "pipeline._clone",
+    "run_clone": "pipeline._clone",
+    "AnimateConfig": "pipeline._animate",
+    "run_animate": "pipeline._animate",
+    "JiggleConfig": "pipeline._jiggle",
+    "run_jiggle": "pipeline._jiggle",
 }
 
 __all__ = sorted(_WHERE)

@@ -1,14 +1,26 @@
-"""Rig: meshes, blendshape rigs, their files (npz, OBJ, GLB), and the default head."""
+"""Rig: meshes, blendshape rigs and their files, the default head, solving a performance,
+expression cloning, the spring mesh and the physical-rigging energy.
+
+Rooms: ``_mesh``, ``_obj``, ``_gltf``, ``_npz`` and ``_files`` (meshes and their formats;
+``load_rig``/``save_rig`` by suffix); ``_rig`` (the rig and its landmark embedding);
+``_makehuman`` (the default head); ``_fit`` and ``_solve`` (landmarks to pose and weights);
+``_warp``, ``_correspondence``, ``_transfer`` and ``_cloning`` (expression cloning);
+``_tetra``, ``_spring``, ``_secondary``, ``_physrig`` and ``_physics`` (the physics);
+``_closest`` and ``_shapes`` (closest points, built-in shapes).
+"""
 
 from rig._closest import closest_points
-from rig._cloning import CloneOptions, CloneResult, SurfaceMap, clone_rig
+from rig._cloning import CloneOptions, CloneResult, clone_rig
+from rig._correspondence import SurfaceMap
+from rig._files import check_rig_output, load_performance, load_rig, save_performance, save_rig
 from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
 from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
-from rig._physics import PhysicsLayer
-from rig._physrig import PhysicalRigging, beta_map
 from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
+from rig._physics import PhysicsLayer
+from rig._physrig import PhysicalRigging, beta_map
+from rig._rig import LandmarkEmbedding, Rig, arkit_names, part_material
 from rig._secondary import SecondaryMotion, face_boundary
 from rig._shapes import belly, icosphere
 from rig._solve import (
@@ -22,12 +34,39 @@ from rig._solve import (
     solve_track,
 )
 from rig._spring import SpringIntegrator, SpringModel, SpringState, build_spring_model, node_masses
-from rig._tetra import TetMesh, boundary_faces, enclosed_volume, extrude_shell, fill_closed, is_closed, tet_edges, tet_volumes
-from rig._files import check_rig_output, load_performance, load_rig, save_performance, save_rig
-from rig._rig import LandmarkEmbedding, Rig, arkit_names, part_material
+from rig._tetra import (
+    TetMesh,
+    boundary_faces,
+    enclosed_volume,
+    extrude_shell,
+    fill_closed,
+    is_closed,
+    tet_edges,
+    tet_volumes,
+)
 
 __all__ = [
     "Animation",
+    "CloneOptions",
+    "CloneResult",
+    "FitOptions",
+    "FrameFit",
+    "LandmarkEmbedding",
+    "Mesh",
+    "ObjData",
+    "OnlineSolver",
+    "Performance",
+    "PhysicalRigging",
+    "PhysicsLayer",
+    "Rig",
+    "SecondaryMotion",
+    "SpringIntegrator",
+    "SpringModel",
+    "SpringState",
+    "SubspaceFitter",
+    "SurfaceMap",
+    "TetMesh",
+    "VertexNormals",
     "arkit_names",
     "belly",
     "beta_map",
@@ -39,8 +78,6 @@ __all__ = [
     "calibrate",
     "check_rig_output",
     "clone_rig",
-    "CloneOptions",
-    "CloneResult",
     "closest_points",
     "enclosed_volume",
     "estimate_focal",
@@ -48,45 +85,27 @@ __all__ = [
     "face_boundary",
     "face_normals",
     "fill_closed",
-    "FitOptions",
-    "FrameFit",
     "icosphere",
     "intrinsics",
     "is_closed",
-    "LandmarkEmbedding",
     "least_expressive",
     "load_performance",
     "load_rig",
-    "Mesh",
     "node_masses",
-    "ObjData",
     "observable_shapes",
-    "OnlineSolver",
     "parse_obj",
     "parse_target",
     "part_material",
-    "Performance",
-    "PhysicalRigging",
-    "PhysicsLayer",
     "primitive_vertices",
     "read_glb",
     "read_obj",
-    "Rig",
     "rig_to_gltf",
     "save_performance",
     "save_rig",
-    "SecondaryMotion",
     "solve_track",
-    "SpringIntegrator",
-    "SpringModel",
-    "SpringState",
-    "SubspaceFitter",
-    "SurfaceMap",
     "tet_edges",
     "tet_volumes",
-    "TetMesh",
     "triangulate",
     "vertex_normals",
-    "VertexNormals",
     "write_glb",
 ]

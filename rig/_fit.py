@@ -6,10 +6,11 @@ For frame t, with landmark j embedded at barycentric point b_j of the rig,
 
     min_{R,t,a}  Σ_j w_j |π(K (R p_j(a) + t)) - l_tj|²  +  λ|a|²  +  μ|a - a_{t-1}|²,   0 <= a <= 1
 
-(docs/design.md, "Subspace fit"), solved by alternating the pose (Levenberg-Marquardt PnP,
-warm-started from the last frame) and the weights (a box-constrained quadratic program
-on the projection linearized at the current shape), a few rounds a frame. Residuals are
-measured in face sizes, so λ and μ do not depend on the video's resolution.
+(docs/design.md, "The subspace fit"), solved by Gauss-Newton steps on the pose and the
+weights together, the weights' bounds kept by a box-constrained quadratic program
+(:func:`bounded_qp`): one step from the last frame's result, or six from EPnP refined by
+Levenberg-Marquardt on a frame that follows none. Residuals are measured in face sizes,
+so λ and μ do not depend on the video's resolution.
 """
 
 from __future__ import annotations
