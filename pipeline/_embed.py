@@ -1,6 +1,6 @@
 """The landmark embedding: where each of the tracker's 478 landmarks lies on a rig.
 
-Found automatically (docs/design.md, "Subspace fit"): the rig's neutral is rendered from
+Found automatically (docs/design.md, "The landmark embedding"): the rig's neutral is rendered from
 several views with physrig's renderer, the tracker runs on each render, every landmark
 is back-projected through the depth buffer into rig space, the views are combined by
 their median, and each combined point is snapped to the closest point of the surface.
