@@ -215,3 +215,24 @@ def test_glb_carries_the_landmark_embedding(tmp_path):
                                atol=1e-7)
     np.testing.assert_array_equal(back.embedding.mask, embedding.mask)
     np.testing.assert_array_equal(back.embedding.contour, embedding.contour)
+
+
+def test_save_rig_writes_the_format_of_the_suffix(tmp_path):
+    """``.npz`` and ``.glb`` are each written as themselves and read back to the same rig;
+    a suffix no writer takes is refused before anything is written."""
+    from rig import check_rig_output
+
+    rig = tetra_rig()
+    for name in ("r.npz", "r.glb"):
+        save_rig(tmp_path / name, rig)
+        back = load_rig(tmp_path / name)
+        np.testing.assert_allclose(back.neutral, rig.neutral, atol=1e-7)
+        np.testing.assert_allclose(back.deltas, rig.deltas, atol=1e-7)
+        assert back.names == rig.names
+    assert (tmp_path / "r.glb").read_bytes()[:4] == b"glTF"
+    assert (tmp_path / "r.npz").read_bytes()[:2] == b"PK"
+    with pytest.raises(RigFormatError, match=r"written as \.npz or \.glb"):
+        check_rig_output(tmp_path / "r.obj")
+    with pytest.raises(RigFormatError, match=r"written as \.npz or \.glb"):
+        save_rig(tmp_path / "r.obj", rig)
+    assert not (tmp_path / "r.obj").exists()
