@@ -19,10 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from physrig.axes import CV_TO_GL
 from pipeline._progress import progress_bar
 
-#: OpenGL camera axes (y up, looking down -z) to OpenCV's (y down, looking down +z).
-GL_TO_CV = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -121,7 +120,7 @@ def head_motion(T: int, fps: float, rng: np.random.Generator, yaw_deg: float, pi
 def camera_from_world(camera) -> np.ndarray:
     """(4, 4) OpenCV camera-from-world for a renderer :class:`render.Camera`."""
     M = np.eye(4)
-    M[:3] = GL_TO_CV @ np.linalg.inv(camera.pose)[:3]
+    M[:3] = CV_TO_GL @ np.linalg.inv(camera.pose)[:3]  # its own inverse: OpenGL's axes to OpenCV's
     return M
 
 
