@@ -180,7 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: found by the tracker)%(default).0s")
     c.add_argument("--preview", type=Path, default=None, metavar="MP4", help="also render source and clone side by side%(default).0s")
     c.add_argument("--method", choices=("mvt", "dt"), default="mvt",
-                   help="mvt: motion-vector transfer (Noh & Neumann 2001, as Dinghuang Ji's Physical based Rigging uses it); dt: deformation transfer (Sumner & Popović 2004)")
+                   help="mvt: motion-vector transfer (Noh & Neumann 2001, as Dinghuang Ji's Physical based "
+                        "Rigging uses it); dt: deformation transfer (Sumner & Popović 2004)")
     c.add_argument("--frames", choices=("principal", "surface"), default="principal",
                    help="local frames of the direction/magnitude adjustment: principal axes of the local warp "
                         "(exact for affine warps) or the paper's normal + tangent with bounding-box ratios")
@@ -197,9 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser("animate", formatter_class=fmt, help="video in, physically based animated face out (MP4, CSV, GLB, PC2)",
                         description="Track the face in a video, fit head pose and the 52 ARKit weights, drive the "
                                     "character (cloned from the default head when it has no shapes of its own), give "
-                                    "it physical secondary motion with a spring mesh, keep it natural with the physical-rigging "
-                                    "energy of Dinghuang Ji's Physical based Rigging (beta), render it and write the MP4 (input and render side by side), with "
-                                    "optional Live Link Face CSV, animated GLB and PC2 point cache. Stages run "
+                                    "it physical secondary motion with a spring mesh, keep it natural with the "
+                                    "physical-rigging energy of Dinghuang Ji's Physical based Rigging (beta), render "
+                                    "it and write the MP4 (input and render side by side), with optional Live Link Face CSV, animated GLB and PC2 point cache. Stages run "
                                     "concurrently; their results are cached, so a second run with another --beta does "
                                     "not track again. A report (timings, residuals, frames with no face) is written "
                                     "beside the MP4.")
