@@ -54,7 +54,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, nargs="+", default=[4.0, 10.0], help="clip lengths")
     ap.add_argument("--runs", type=int, default=3)
     args = ap.parse_args()
-    from pipeline._synth import SynthConfig, run_synth
+    from pipeline import SynthConfig, run_synth
 
     work = Path(tempfile.mkdtemp())
     print(f"{os.cpu_count()} cores; 640x480 at 30 fps, physics and side-by-side on; medians of {args.runs} runs")

@@ -34,7 +34,7 @@ def main() -> None:
     from pipeline import default_rig_path
     from rig import observable_shapes
     from pipeline import ensure_embedding
-    from pipeline._synth import SynthConfig, run_synth
+    from pipeline import SynthConfig, run_synth
     from rig import FitOptions, SubspaceFitter, load_rig
 
     out = run_synth(SynthConfig(output=Path(tempfile.mkdtemp()), seconds=args.seconds, seed=1))
