@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from export._glb import quaternion_xyzw, write_animated_glb
-from export._livelink import ANGLE_COLUMNS, head_angles, write_live_link_csv
+from export._livelink import ANGLE_COLUMNS, LIVE_LINK_FPS, eye_angles, head_angles, timecode, write_live_link_csv
 from export._pc2 import GLTF_TO_BLENDER, Pc2Writer, read_pc2, rig_to_blender, write_pc2
 from export._report import write_report
 from physrig import UsageError
@@ -41,6 +41,8 @@ class Take:
         The character's output surface per frame (rig space, metres): the PC2's points.
     report : dict or None
         The run's report.
+    csv_fps : float or None
+        The Live Link CSV's frame rate (resampled to it); None: the video's own frames.
     """
 
     performance: object
@@ -48,6 +50,7 @@ class Take:
     character: object = None
     surfaces: np.ndarray | None = None
     report: dict | None = None
+    csv_fps: float | None = LIVE_LINK_FPS
 
     @property
     def weights(self) -> np.ndarray:
@@ -74,7 +77,7 @@ class Exporter:
 
 def _csv(path: Path, take: Take) -> None:
     perf = take.performance
-    write_live_link_csv(path, perf.timestamps, take.weights, perf.names, perf.pose, take.fps)
+    write_live_link_csv(path, perf.timestamps, take.weights, perf.names, perf.pose, take.fps, perf.gaze, take.csv_fps)
 
 
 def _glb(path: Path, take: Take) -> None:
@@ -118,12 +121,15 @@ __all__ = [
     "EXPORTERS",
     "Exporter",
     "GLTF_TO_BLENDER",
+    "LIVE_LINK_FPS",
     "Pc2Writer",
     "Take",
+    "eye_angles",
     "head_angles",
     "quaternion_xyzw",
     "read_pc2",
     "rig_to_blender",
+    "timecode",
     "write_animated_glb",
     "write_exports",
     "write_live_link_csv",

@@ -39,7 +39,8 @@ class AnimateConfig:
     ``stiffness`` (N/m), ``damping`` (N·s/m), ``density`` (kg/m³) and ``thickness``
     (metres, None: the first of :attr:`rig.PhysicsLayer.THICKNESSES` the mesh takes) are the
     spring mesh's; ``start``/``end`` seconds of the video; ``csv``/``glb``/``pc2``/``report``
-    the exports (None: not written, but the report, which defaults to :attr:`report_path`).
+    the exports (None: not written, but the report, which defaults to :attr:`report_path`);
+    ``csv_fps`` the CSV's frame rate (None: the video's frames).
 
     Raises
     ------
@@ -58,6 +59,7 @@ class AnimateConfig:
     physics: bool = True
     layout: str = "side-by-side"
     csv: Path | None = None
+    csv_fps: float | None = 60.0
     glb: Path | None = None
     pc2: Path | None = None
     report: Path | None = None
@@ -82,6 +84,8 @@ class AnimateConfig:
                 raise UsageError(f"--beta must be a number >= 0 or a {'/'.join(BETA_MAPS)} map, found {str(self.beta)!r}")
         elif not self.beta >= 0:
             raise UsageError(f"--beta must be a number >= 0 or a {'/'.join(BETA_MAPS)} map, found {self.beta}")
+        if self.csv_fps is not None and not self.csv_fps > 0:
+            raise UsageError(f"--csv-fps must be a positive number or 'source', found {self.csv_fps}")
         if self.start is not None and self.end is not None and not self.end > self.start:
             raise UsageError(f"--end ({self.end}) must be after --start ({self.start})")
 
@@ -290,7 +294,7 @@ class AnimateRun:
         :class:`rig.Performance`."""
         from export import Take, write_exports
         from render import mux_audio
-        from rig import Performance
+        from rig import Performance, gaze
 
         c = self.config
         times, weights, poses, residual = self.solve.arrays(len(self.source.names))
@@ -303,8 +307,9 @@ class AnimateRun:
         if self.cached_solve is None:
             self.cache.save("solve", self.solve_key, weights=weights, pose=poses, residual=residual)
         K = self.solver.K if self.solver.K is not None else np.eye(3)
-        perf = Performance(weights, list(self.source.names), poses, K, residual, times, self.solver.offsets)
-        write_exports(Take(perf, self.fps, self.character), {".csv": c.csv, ".glb": c.glb})
+        perf = Performance(weights, list(self.source.names), poses, K, residual, times, self.solver.offsets,
+                           gaze(self.source, weights))
+        write_exports(Take(perf, self.fps, self.character, csv_fps=c.csv_fps), {".csv": c.csv, ".glb": c.glb})
         return perf
 
     def report(self, pipeline, child, perf, frames: int) -> dict:

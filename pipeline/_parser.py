@@ -53,6 +53,23 @@ def _beta(text: str) -> float | Path:
     raise argparse.ArgumentTypeError(f"expected a number >= 0 or a .json/.npy map, found {text!r}")
 
 
+_CSV_FPS_HELP = ("the CSV's frame rate: the weights and head pose resampled to it (Live Link Face records at "
+                 "60, and Unreal's importer reads only 30 or 60), or 'source' for a row per video frame")
+
+
+def _csv_fps(text: str) -> float | None:
+    """--csv-fps: a positive number, or 'source' (None: the video's own frames)."""
+    if text.strip().lower() == "source":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a frame rate such as 60 or 'source', found {text!r}") from None
+    if not 0 < value <= 1000:
+        raise argparse.ArgumentTypeError(f"a frame rate must be above 0 and at most 1000, found {text!r}")
+    return value
+
+
 def _positive(kind):
     return _number(kind, lambda v: v > 0, "positive")
 
@@ -132,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--rig", type=Path, default=None,
                     help="rig with a landmark embedding (default: the built-in head, embedded on the fly)%(default).0s")
     so.add_argument("--csv", type=Path, default=None, help="also write the weights as Live Link Face CSV%(default).0s")
+    so.add_argument("--csv-fps", type=_csv_fps, default=60.0, metavar="FPS|source", help=_CSV_FPS_HELP)
     so.add_argument("--focal", type=_positive(float), default=None,
                     help="focal length in pixels (default: estimated from the data)%(default).0s")
     so.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
@@ -221,6 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--layout", choices=("side-by-side", "render"), default="side-by-side",
                     help="the input with its landmarks beside the render, or the render alone")
     an.add_argument("--csv", type=Path, default=None, help="also write the weights as Live Link Face CSV%(default).0s")
+    an.add_argument("--csv-fps", type=_csv_fps, default=60.0, metavar="FPS|source", help=_CSV_FPS_HELP)
     an.add_argument("--glb", type=Path, default=None,
                     help="also write the character with its morph targets and the animation as GLB%(default).0s")
     an.add_argument("--pc2", type=Path, default=None,

@@ -21,6 +21,8 @@ class SolveConfig:
         A rig with a landmark embedding; None: the default head (embedded, cached).
     csv : Path or None
         Also the weights as Live Link Face CSV.
+    csv_fps : float or None
+        The CSV's frame rate (resampled to it); None: the track's own frames.
     focal : float or None
         Focal length, pixels; None estimates it.
     neutral : (float, float) or None
@@ -33,6 +35,7 @@ class SolveConfig:
     output: Path = Path("out/performance.npz")
     rig: Path | None = None
     csv: Path | None = None
+    csv_fps: float | None = 60.0
     focal: float | None = None
     neutral: tuple[float, float] | None = None
     calibrate: bool = True
@@ -57,5 +60,5 @@ def run_solve(config: SolveConfig):
         fps = (len(track) - 1) / max(float(track.timestamps[-1] - track.timestamps[0]), 1e-9)
     else:
         fps = 30.0
-    write_exports(Take(perf, fps), {".csv": config.csv})
+    write_exports(Take(perf, fps, csv_fps=config.csv_fps), {".csv": config.csv})
     return perf

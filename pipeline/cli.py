@@ -31,8 +31,8 @@ def _cmd_track(args) -> int:
 def _cmd_solve(args) -> int:
     from pipeline._solve import SolveConfig, run_solve
 
-    config = SolveConfig(track=args.track, output=args.output, rig=args.rig, csv=args.csv, focal=args.focal,
-                         neutral=args.neutral, calibrate=not args.no_calibration)
+    config = SolveConfig(track=args.track, output=args.output, rig=args.rig, csv=args.csv, csv_fps=args.csv_fps,
+                         focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration)
     perf = run_solve(config)
     n = int(perf.present.sum())
     print(f"wrote {config.output}: {n} of {len(perf.present)} frames fitted, focal {perf.K[0, 0]:.0f} px, "
@@ -96,7 +96,7 @@ def _cmd_animate(args) -> int:
     config = AnimateConfig(
         video=args.video, output=args.output, character=args.character, beta=args.beta, stiffness=args.stiffness,
         damping=args.damping, density=args.density, thickness=args.thickness, physics=not args.no_physics,
-        layout=args.layout, csv=args.csv, glb=args.glb, pc2=args.pc2, report=args.report, start=args.start,
+        layout=args.layout, csv=args.csv, csv_fps=args.csv_fps, glb=args.glb, pc2=args.pc2, report=args.report, start=args.start,
         end=args.end, focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration,
         cache=not args.no_cache, samples=args.samples,
     )

@@ -14,6 +14,7 @@ from rig._cloning import CloneOptions, CloneResult, clone_rig
 from rig._correspondence import SurfaceMap
 from rig._files import check_rig_output, load_performance, load_rig, save_performance, save_rig
 from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
+from rig._gaze import eye_rotations, gaze
 from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
 from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
@@ -81,10 +82,12 @@ __all__ = [
     "closest_points",
     "enclosed_volume",
     "estimate_focal",
+    "eye_rotations",
     "extrude_shell",
     "face_boundary",
     "face_normals",
     "fill_closed",
+    "gaze",
     "icosphere",
     "intrinsics",
     "is_closed",

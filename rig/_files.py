@@ -93,13 +93,14 @@ def save_rig(path: str | Path, rig: Rig) -> None:
 
 def save_performance(path: str | Path, perf: Performance) -> None:
     """Write a solve's result as a compressed ``.npz`` (atomically)."""
+    optional = {} if perf.gaze is None else {"gaze": perf.gaze}
     with atomic_output(path, "performance file") as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, weights=perf.weights, names=np.asarray(perf.names), pose=perf.pose, K=perf.K,
-                            residual=perf.residual, timestamps=perf.timestamps, offsets=perf.offsets)
+                            residual=perf.residual, timestamps=perf.timestamps, offsets=perf.offsets, **optional)
 
 
 def load_performance(path: str | Path) -> Performance:
     """Read a file written by :func:`save_performance`."""
     with np.load(path, allow_pickle=False) as z:
         return Performance(z["weights"], [str(n) for n in z["names"]], z["pose"], z["K"], z["residual"],
-                           z["timestamps"], z["offsets"])
+                           z["timestamps"], z["offsets"], z["gaze"] if "gaze" in z.files else None)

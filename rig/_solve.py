@@ -16,6 +16,7 @@ import numpy as np
 
 from physrig import NoFaceError, RigFormatError
 from rig._fit import FitOptions, FrameFit, SubspaceFitter
+from rig._gaze import gaze as eye_gaze
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ class Performance:
         Seconds.
     offsets : ndarray, (L, 3)
         The actor calibration (rig space, metres).
+    gaze : ndarray, (T, 2, 3) or None
+        Each eye's rotation in the head's frame (rotation vectors, rig space, radians;
+        left eye first; :func:`rig.gaze`), NaN where absent; None for a rig without eyes.
     """
 
     weights: np.ndarray
@@ -46,6 +50,7 @@ class Performance:
     residual: np.ndarray
     timestamps: np.ndarray
     offsets: np.ndarray
+    gaze: np.ndarray | None = None
 
     @property
     def present(self) -> np.ndarray:
@@ -251,7 +256,7 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
             frames = np.intersect1d(least_expressive(W0, track.timestamps), present)
         offsets = calibrate(rig, K, landmarks, frames)
     W, pose, res = run(offsets)
-    return Performance(W, list(rig.names), pose, K, res, track.timestamps, offsets)
+    return Performance(W, list(rig.names), pose, K, res, track.timestamps, offsets, eye_gaze(rig, W))
 
 
 class OnlineSolver:

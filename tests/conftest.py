@@ -50,6 +50,16 @@ def assert_clean_failure(proc: subprocess.CompletedProcess, match: str) -> None:
 
 
 REPO = Path(__file__).resolve().parents[1]
+#: Real facial performances (../shared/footage, beside the repository here and in CI).
+FOOTAGE = REPO.parent / "shared" / "footage"
+
+
+@pytest.fixture(scope="session")
+def footage():
+    """The folder of the shared real clips (its README lists them)."""
+    if not (FOOTAGE / "d0.mp4").is_file():
+        pytest.fail(f"the real footage is missing: expected {FOOTAGE} (the shared folder beside the repository)")
+    return FOOTAGE
 
 
 @pytest.fixture(scope="session")

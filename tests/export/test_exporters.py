@@ -42,8 +42,12 @@ def take():
 
 
 def test_live_link_csv_holds_the_weights_and_the_head_turn(take, tmp_path):
+    """At the video's own frames (``csv_fps`` None): each row is a frame with a face, its
+    weights and head angles as handed over."""
+    from dataclasses import replace
+
     path = tmp_path / "w.csv"
-    write_exports(take, {".csv": path})
+    write_exports(replace(take, csv_fps=None), {".csv": path})
     rows = list(csv.reader(path.open()))
     header, body = rows[0], rows[1:]
     assert header[:4] == ["Timecode", "BlendShapeCount", "Up", "Side"] and header[4] == "HeadYaw"

@@ -55,8 +55,8 @@ def animated(clip, tmp_path_factory):
     home = out / "home"
     env = {"PHYSRIG_HOME": str(home)}
     _link_assets(home)
-    args = ("animate", clip / "with_audio.mp4", "-o", out / "out.mp4", "--csv", out / "w.csv", "--glb", out / "a.glb",
-            "--pc2", out / "a.pc2")
+    args = ("animate", clip / "with_audio.mp4", "-o", out / "out.mp4", "--csv", out / "w.csv", "--csv-fps", "source",
+            "--glb", out / "a.glb", "--pc2", out / "a.pc2")
     first = run_physrig(*args, env=env)
     assert first.returncode == 0, first.stderr
     report = json.loads((out / "out.report.json").read_text())
@@ -84,7 +84,7 @@ def test_animate_recovers_the_weights(clip, animated, default_rig):
     out, report, _, _ = animated
     truth = np.load(clip / "truth.npz")
     rows = list(csv.reader(open(out / "w.csv")))
-    assert len(rows) - 1 == len(truth["weights"])  # every frame has a face
+    assert len(rows) - 1 == len(truth["weights"])  # every frame has a face (a row each: --csv-fps source)
     W = np.array([[float(v) for v in r[2:54]] for r in rows[1:]])
     obs = observable_shapes(ensure_embedding(default_rig))
     assert np.abs(W[:, obs] - truth["weights"][:, obs]).mean() <= 0.05

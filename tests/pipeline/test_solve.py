@@ -110,7 +110,8 @@ def test_solve_cli_writes_performance_and_live_link_csv(chain, physrig, tmp_path
         rows = list(csv.reader(fh))
     assert rows[0][:4] == ["Timecode", "BlendShapeCount", "EyeBlinkLeft", "EyeLookDownLeft"]
     assert rows[0][-9:-6] == ["HeadYaw", "HeadPitch", "HeadRoll"] and len(rows[0]) == 63
-    assert len(rows) == 91 and rows[1][1] == "52" and rows[31][0] == "00:00:01:00.000"
+    # 90 frames at 30 fps, 0 to 2.967 s, resampled to Live Link Face's 60 fps: 179 rows of 61 values.
+    assert len(rows) == 1 + 179 and rows[1][1] == "61" and rows[61][0] == "00:00:01:00.000"
 
 
 def test_solve_cli_bad_input(physrig, tmp_path, chain):
@@ -159,3 +160,23 @@ def test_parabolic_minimum_finds_a_smooth_minimum_in_few_evaluations():
     calls = calls[3:]
     assert abs(found - 0.3) <= 0.01
     assert len(calls) <= 6
+
+
+def test_the_csv_carries_the_gaze_of_real_footage(footage, physrig, tmp_path):
+    """d0: a man glancing to the side. The solve's Live Link CSV counts 61 values, its rows
+    are at 60 fps over the clip, and its eye columns follow the glance (both eyes turn,
+    by more than 5 degrees at some point); the weights' eyeLook channels are what drove them."""
+    track, perf, out = tmp_path / "t.npz", tmp_path / "p.npz", tmp_path / "w.csv"
+    assert physrig("track", footage / "d0.mp4", "-o", track).returncode == 0
+    proc = physrig("solve", track, "-o", perf, "--csv", out)
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.reader(out.open()))
+    header, body = rows[0], rows[1:]
+    assert {r[1] for r in body} == {"61"} and all(len(r) == 63 for r in body)
+    assert len(body) == int(77 / 25 * 60) + 1  # 78 frames at 25 fps: 0 to 3.08 s at 60 fps
+    values = np.array([[float(v) for v in r[2:]] for r in body])
+    col = {name: header.index(name) - 2 for name in header[2:]}
+    for eye in ("LeftEyeYaw", "RightEyeYaw"):
+        assert np.abs(values[:, col[eye]]).max() > np.radians(5), eye
+    looks = [c for c in col if c.startswith("EyeLook")]
+    assert values[:, [col[c] for c in looks]].max() > 0.2
