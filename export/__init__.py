@@ -82,14 +82,14 @@ def _csv(path: Path, take: Take) -> None:
 
 def _glb(path: Path, take: Take) -> None:
     perf = take.performance
-    write_animated_glb(path, _needs(take, "character", "GLB"), perf.timestamps, take.weights, perf.pose)
+    write_animated_glb(path, _needs(take, "character", "GLB"), perf.timestamps, take.weights, perf.pose, take.fps)
 
 
 def _pc2(path: Path, take: Take) -> None:
     from rig import primitive_vertices
 
     order = primitive_vertices(_needs(take, "character", "point cache"))
-    write_pc2(path, _needs(take, "surfaces", "point cache"), take.fps, order)
+    write_pc2(path, _needs(take, "surfaces", "point cache"), order)
 
 
 def _json(path: Path, take: Take) -> None:

@@ -25,8 +25,11 @@ def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
     return q
 
 
-def write_animated_glb(path: str | Path, rig: Rig, times: np.ndarray, weights: np.ndarray, pose: np.ndarray) -> None:
+def write_animated_glb(path: str | Path, rig: Rig, times: np.ndarray, weights: np.ndarray, pose: np.ndarray,
+                       fps: float | None = None) -> None:
     """Write ``rig`` and its performance as a GLB (atomically), the frames with a face only.
+    The animation's ``extras`` say the video's frame rate and frame count (``physrig``:
+    ``{"fps", "frames"}``), which an importer needs to set its scene (glTF has only times).
 
     Parameters
     ----------
@@ -39,6 +42,8 @@ def write_animated_glb(path: str | Path, rig: Rig, times: np.ndarray, weights: n
     pose : ndarray, float, (T, 4, 4)
         Camera from rig, OpenCV axes, metres. The GLB's head turns as the camera saw it
         (OpenGL axes) and moves relative to its first present frame.
+    fps : float or None
+        The video's frame rate.
 
     Raises
     ------
@@ -50,5 +55,6 @@ def write_animated_glb(path: str | Path, rig: Rig, times: np.ndarray, weights: n
         raise NoFaceError(f"no frame has a face: nothing to animate in {path}")
     R = np.einsum("ij,tjk->tik", CV_TO_GL, pose[present, :3, :3])
     t = (pose[present, :3, 3] - pose[present, :3, 3][0]) @ CV_TO_GL.T
+    extras = {"physrig": {"fps": float(fps), "frames": int(len(times))}} if fps else None
     write_glb(path, rig, name=Path(path).stem,
-              animation=Animation(times[present], weights[present], quaternion_xyzw(R), t))
+              animation=Animation(times[present], weights[present], quaternion_xyzw(R), t, extras))

@@ -1,10 +1,12 @@
 """The PC2 point cache (3ds Max's Point Cache 2; Blender's Mesh Cache modifier, Maya and
 Max read it), written frame by frame.
 
-The file: a 32-byte header — ``"POINTCACHE2\\0"``, version 1, the point count, start
-frame, sample rate, sample count (little-endian int32/float32) — then
-``samples x points x 3`` float32. physrig writes the character's surface in the GLB's
-vertex order (the order Blender gives the imported mesh) and Blender's axes.
+The file: a 32-byte header — ``"POINTCACHE2\\0"``, version 1, the point count, the start
+frame, the sampling (frames per sample), the sample count (little-endian int32/float32) —
+then ``samples x points x 3`` float32. physrig writes it as Blender's own PC2 exporter
+does: the start as a frame (0, the animation's first frame) and one frame per sample, one
+sample a video frame; and the character's surface in the GLB's vertex order (the order
+Blender gives the imported mesh) and Blender's axes.
 """
 
 from __future__ import annotations
@@ -39,12 +41,13 @@ class Pc2Writer:
     path : Path
     points : int
         Points per frame.
-    fps : float
-        Sample rate, frames per second.
     start_frame : float
+        The frame of the first sample.
+    frames_per_sample : float
+        The sampling: 1 for a sample every frame.
     """
 
-    def __init__(self, path: str | Path, points: int, fps: float, start_frame: float = 0.0):
+    def __init__(self, path: str | Path, points: int, start_frame: float = 0.0, frames_per_sample: float = 1.0):
         self.path = check_writable(Path(path), "point cache")
         self.points = int(points)
         self.samples = 0
@@ -53,7 +56,7 @@ class Pc2Writer:
             self._fh = open(self._tmp, "wb")
         except OSError as exc:
             raise OutputPathError(f"cannot write point cache {self.path}: {exc.strerror}; choose another path") from None
-        self._header = (b"POINTCACHE2\0", 1, self.points, float(start_frame), 1.0 / float(fps))
+        self._header = (b"POINTCACHE2\0", 1, self.points, float(start_frame), float(frames_per_sample))
         self._fh.write(_PC2_HEADER.pack(*self._header, 0))
 
     def write(self, points: np.ndarray) -> None:
@@ -91,18 +94,19 @@ class Pc2Writer:
         self.close(keep=exc_type is None)
 
 
-def write_pc2(path: str | Path, surfaces: np.ndarray, fps: float, order: np.ndarray | None = None) -> None:
-    """Write every frame of ``surfaces`` (T, n, 3, rig space) as a PC2 file: with
-    ``order`` (:func:`rig_to_blender`), the GLB's vertices in Blender's axes; without, as given."""
+def write_pc2(path: str | Path, surfaces: np.ndarray, order: np.ndarray | None = None) -> None:
+    """Write every frame of ``surfaces`` (T, n, 3, rig space) as a PC2 file, a sample a frame
+    from frame 0: with ``order`` (:func:`rig_to_blender`), the GLB's vertices in Blender's
+    axes; without, as given."""
     surfaces = np.asarray(surfaces)
     points = surfaces.shape[1] if order is None else len(order)
-    with Pc2Writer(path, points, fps) as out:
+    with Pc2Writer(path, points) as out:
         for frame in surfaces:
             out.write(frame if order is None else rig_to_blender(frame, order))
 
 
 def read_pc2(path: str | Path) -> tuple[np.ndarray, float, float]:
-    """A PC2 file's points ``(samples, points, 3)``, start frame and sample rate.
+    """A PC2 file's points ``(samples, points, 3)``, start frame and frames per sample.
 
     Raises
     ------

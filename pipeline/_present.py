@@ -160,7 +160,7 @@ class Presenter:
         # "ultrafast": half the CPU time of "superfast" at the same quality, for more bytes.
         self._writers["mp4"] = Mp4Writer(s.video, s.fps, s.size[0], s.size[1], crf=20, preset="ultrafast", threads=1)
         if s.pc2 is not None:
-            self._writers["pc2"] = Pc2Writer(s.pc2, len(s.order), s.fps)
+            self._writers["pc2"] = Pc2Writer(s.pc2, len(s.order))
 
     def encode(self, shot: Shot, image: np.ndarray) -> None:
         from export import rig_to_blender

@@ -95,12 +95,15 @@ class Animation:
         Unit quaternions ``(x, y, z, w)`` (glTF's order) of the head, rig to world.
     translation : ndarray, float, (T, 3) or None
         Metres, world (+Y up).
+    extras : dict or None
+        JSON the animation carries for the application (glTF's ``extras``).
     """
 
     times: np.ndarray
     weights: np.ndarray
     rotation: np.ndarray | None = None
     translation: np.ndarray | None = None
+    extras: dict | None = None
 
 
 def primitive_vertices(rig: Rig) -> np.ndarray:
@@ -128,6 +131,8 @@ def _add_animation(gltf: dict, bins: _BinBuilder, animation: Animation, K: int) 
         channels.append({"sampler": len(samplers), "target": {"node": 0, "path": path}})
         samplers.append({"input": t, "output": bins.add(values, kind, None), "interpolation": "LINEAR"})
     gltf["animations"] = [{"name": "performance", "samplers": samplers, "channels": channels}]
+    if animation.extras:
+        gltf["animations"][0]["extras"] = dict(animation.extras)
 
 
 def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | None = None) -> tuple[dict, bytes]:

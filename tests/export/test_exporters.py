@@ -65,10 +65,9 @@ def test_live_link_csv_holds_the_weights_and_the_head_turn(take, tmp_path):
 def test_pc2_is_the_surface_in_blender_axes(take, tmp_path):
     path = tmp_path / "s.pc2"
     write_exports(take, {".pc2": path})
-    points, start, rate = read_pc2(path)
+    points, start, sampling = read_pc2(path)
     order = primitive_vertices(take.character)
-    assert points.shape == (5, len(order), 3) and start == 0.0
-    assert rate == pytest.approx(1 / FPS)
+    assert points.shape == (5, len(order), 3) and (start, sampling) == (0.0, 1.0)  # frames, as Blender writes them
     np.testing.assert_allclose(points, take.surfaces[:, order] @ GLTF_TO_BLENDER.T, atol=1e-7)
     np.testing.assert_allclose(GLTF_TO_BLENDER @ [0.0, 1.0, 0.0], [0, 0, 1])  # glTF's up is Blender's +Z
     np.testing.assert_allclose(GLTF_TO_BLENDER @ [0.0, 0.0, 1.0], [0, -1, 0])  # facing +Z is facing -Y
@@ -117,7 +116,7 @@ def test_the_registry_key_chooses_the_format_and_missing_parts_are_named(take, t
 
 def test_write_pc2_without_an_order_keeps_the_points(tmp_path):
     frames = np.random.default_rng(0).normal(size=(3, 7, 3))
-    write_pc2(tmp_path / "p.pc2", frames, 30.0)
-    points, _, rate = read_pc2(tmp_path / "p.pc2")
+    write_pc2(tmp_path / "p.pc2", frames)
+    points, start, sampling = read_pc2(tmp_path / "p.pc2")
     np.testing.assert_allclose(points, frames.astype(np.float32))
-    assert rate == pytest.approx(1 / 30)
+    assert (start, sampling) == (0.0, 1.0)

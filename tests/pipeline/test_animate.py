@@ -131,9 +131,10 @@ def test_exports_read_back(animated, default_rig):
     from rig import primitive_vertices, read_glb
 
     out, report, _, _ = animated
-    points, start, rate = read_pc2(out / "a.pc2")
+    points, start, sampling = read_pc2(out / "a.pc2")
     order = primitive_vertices(default_rig)
-    assert points.shape == (75, len(order), 3) and rate == pytest.approx(1 / FPS)
+    # As Blender's own exporter writes it: the start as a frame, one frame a sample.
+    assert points.shape == (75, len(order), 3) and (start, sampling) == (0.0, 1.0)
     # The first frames are the neutral start: the surface at rest, in Blender's axes.
     np.testing.assert_allclose(points[0], default_rig.neutral[order] @ GLTF_TO_BLENDER.T, atol=2e-3)
     rig = read_glb(out / "a.glb")
