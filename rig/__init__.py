@@ -19,6 +19,7 @@ from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, writ
 from rig._makehuman import build_head_rig, parse_target
 from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
+from rig._modes import natural, tune
 from rig._physics import PhysicsLayer
 from rig._physrig import PhysicalRigging, beta_map
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, part_material
@@ -34,7 +35,8 @@ from rig._solve import (
     observable_shapes,
     solve_track,
 )
-from rig._spring import SpringIntegrator, SpringModel, SpringState, build_spring_model, node_masses
+from rig._integrator import SpringIntegrator
+from rig._spring import SpringModel, SpringState, build_spring_model, fem_weights, node_masses
 from rig._tetra import (
     TetMesh,
     boundary_faces,
@@ -86,6 +88,7 @@ __all__ = [
     "extrude_shell",
     "face_boundary",
     "face_normals",
+    "fem_weights",
     "fill_closed",
     "gaze",
     "icosphere",
@@ -94,6 +97,7 @@ __all__ = [
     "least_expressive",
     "load_performance",
     "load_rig",
+    "natural",
     "node_masses",
     "observable_shapes",
     "parse_obj",
@@ -109,6 +113,7 @@ __all__ = [
     "tet_edges",
     "tet_volumes",
     "triangulate",
+    "tune",
     "vertex_normals",
     "write_glb",
 ]

@@ -13,8 +13,48 @@ from rig._rig import Rig
 from rig._secondary import SecondaryMotion
 
 
+class _Drive:
+    """The motion that drives the spring mesh: the fit's head pose and weights low-passed
+    (two first-order stages: critically damped, no overshoot), for its frame-to-frame noise
+    is no motion of the head, and the tissue would ring with it. The head's translation,
+    whose depth a single camera sees least well, at ``translation_cutoff``; its rotation and
+    the weights at ``cutoff`` (Hz)."""
+
+    def __init__(self, cutoff: float, translation_cutoff: float | None = None):
+        self.cutoff = float(cutoff)
+        self.translation_cutoff = self.cutoff if translation_cutoff is None else float(translation_cutoff)
+        self.reset()
+
+    def reset(self) -> None:
+        self._w = self._R = self._t = None
+
+    def __call__(self, weights: np.ndarray, pose: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        from scipy.spatial.transform import Rotation
+
+        if self._w is None or not self.cutoff:
+            self._w = [np.array(weights, dtype=np.float64)] * 2
+            self._R = [Rotation.from_matrix(pose[:3, :3])] * 2
+            self._t = [np.array(pose[:3, 3], dtype=np.float64)] * 2
+        else:
+            a = 1.0 - np.exp(-2.0 * np.pi * self.cutoff * dt)
+            b = 1.0 - np.exp(-2.0 * np.pi * self.translation_cutoff * dt)
+            targets = (weights, Rotation.from_matrix(pose[:3, :3]), pose[:3, 3])
+            for stage in range(2):
+                wt, Rt, tt = targets if stage == 0 else (self._w[0], self._R[0], self._t[0])
+                self._w[stage] = self._w[stage] + a * (wt - self._w[stage])
+                self._R[stage] = self._R[stage] * Rotation.from_rotvec(a * (self._R[stage].inv() * Rt).as_rotvec())
+                self._t[stage] = self._t[stage] + b * (tt - self._t[stage])
+        smooth = np.eye(4)
+        smooth[:3, :3], smooth[:3, 3] = self._R[1].as_matrix(), self._t[1]
+        return self._w[1], smooth
+
+
 class PhysicsLayer:
     """The spring mesh under a character's skin and the physical-rigging energy.
+
+    The spring mesh is driven by the low-passed motion (:class:`_Drive`): its rest shape is
+    the animation of the low-passed weights, carried by the low-passed head pose, and its
+    offsets from that rest shape are added to the animation itself.
 
     Parameters
     ----------
@@ -22,32 +62,56 @@ class PhysicsLayer:
         The character.
     beta : float, str or ndarray
         The energy's β (:func:`rig.beta_map`).
-    stiffness, damping, density : float
-        The springs' k (N/m) and c (N·s/m), the tissue's ρ (kg/m³).
+    stiffness, damping : float or None
+        The springs' k (N/m) and c (N·s/m); None: what ``frequency`` and
+        ``damping_ratio`` give (:func:`rig._modes.tune`).
+    density : float
+        The tissue's ρ (kg/m³).
     thickness : float or None
         The shell's thickness, metres; None tries :attr:`THICKNESSES` in turn.
     physics : bool
         False: the output is the blendshape animation itself.
+    frequency, damping_ratio : float
+        The tissue's natural frequency (Hz: what it rings at after a head motion,
+        :func:`rig._modes.tune`) and its damping ratio.
+    cutoff, translation_cutoff : float
+        The drive's low-pass cutoffs, Hz, for the rotation and weights and for the head's
+        translation (0: the raw motion).
     """
 
     #: Shell thicknesses tried in turn when none is given: a coarse or folded mesh (a face
     #: with fused lips) cannot take the thickest without inverting.
     THICKNESSES = (0.01, 0.005, 0.0025)
+    #: The tissue's defaults: ringing at 8 Hz, half critically damped (softer, and the
+    #: fit's noise on real footage turns tetrahedra inside out).
+    FREQUENCY = 8.0
+    DAMPING_RATIO = 0.5
+    CUTOFF = 2.0
+    TRANSLATION_CUTOFF = 0.5
+    #: Tetrahedra flatter than this (:func:`rig._secondary.tet_quality`) in the neutral or in
+    #: any blendshape hold their nodes to the animation: a sliver turns inside out under the
+    #: least shear.
+    FLAT = 0.015
 
-    def __init__(self, rig: Rig, beta=1.0, stiffness: float = 10.0, damping: float = 0.02, density: float = 1050.0,
-                 thickness: float | None = None, physics: bool = True):
+    def __init__(self, rig: Rig, beta=1.0, stiffness: float | None = None, damping: float | None = None,
+                 density: float = 1050.0, thickness: float | None = None, physics: bool = True,
+                 frequency: float = FREQUENCY, damping_ratio: float = DAMPING_RATIO, cutoff: float = CUTOFF,
+                 translation_cutoff: float = TRANSLATION_CUTOFF):
         self.rig = rig
         self.skin = rig.vertices_of_part(rig.skin_part)
         self.energy = PhysicalRigging(rig, beta)
         self.sim = None
         self.thickness = None
         self.left_out = 0
+        self.drive = _Drive(cutoff, translation_cutoff)
         if physics:
             F = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
             tries = (thickness,) if thickness is not None else self.THICKNESSES
-            self.sim, self.thickness, self.left_out = self._build(rig, F, tries, density, stiffness, damping)
+            springs = {"density": density, "stiffness": stiffness, "damping": damping, "frequency": frequency,
+                       "damping_ratio": damping_ratio, "kind": "vector", "weights": "fem", "flat": self.FLAT}
+            self.sim, self.thickness, self.left_out = self._build(rig, F, tries, springs)
 
-    def _build(self, rig, F, tries, density, stiffness, damping):
+    def _build(self, rig, F, tries, springs):
         """The shell under the skin triangles ``F``, at the first thickness of ``tries`` that
         works. Triangles that fold too sharply to extrude at any thickness (fused lips, the
         seam of a closed eye: at most a tenth of them) are left out, their vertices then
@@ -59,8 +123,8 @@ class PhysicsLayer:
                 remap = np.full(rig.n_vertices, -1, dtype=np.int64)
                 remap[skin] = np.arange(len(skin))
                 try:
-                    sim = SecondaryMotion.for_surface(rig.neutral[skin], remap[F], thickness=h, density=density,
-                                                      stiffness=stiffness, damping=damping)
+                    sim = SecondaryMotion.for_surface(rig.neutral[skin], remap[F], thickness=h,
+                                                      shapes=rig.neutral[skin] + rig.deltas[:, skin], **springs)
                 except TetrahedralizationError as exc:
                     error, bad = exc, getattr(exc, "faces", None)
                     if bad is None or left_out + len(bad) > 0.1 * len(rig.faces):
@@ -72,6 +136,23 @@ class PhysicsLayer:
                 return sim, h, left_out
         raise TetrahedralizationError(f"{error}; or run without physics (--no-physics)")
 
+    def summary(self) -> dict:
+        """The spring mesh as it ran: its k and c, the frequency and damping ratio it rings
+        with, its lowest mode's frequency, the nodes it moves, and each step's iterations and
+        relative residual (median and max); empty without physics."""
+        if self.sim is None:
+            return {}
+        from rig._modes import natural, unit_eigenvalues
+
+        m = self.sim.model
+        f, zeta = natural(m)
+        lowest = float(np.sqrt(m.stiffness * unit_eigenvalues(m)[0]) / (2 * np.pi))
+        stats = np.array(self.sim.integrator.stats or [(0, 0.0)], dtype=np.float64)
+        return {"stiffness": m.stiffness, "damping": m.damping, "frequency_hz": f, "damping_ratio": zeta,
+                "lowest_mode_hz": lowest, "springs": m.kind, "free_nodes": int(m.free.sum()),
+                "iterations": {"median": float(np.median(stats[:, 0])), "max": int(stats[:, 0].max())},
+                "residual": {"median": float(np.median(stats[:, 1])), "max": float(stats[:, 1].max())}}
+
     @property
     def repaired(self) -> int:
         """Tetrahedra found inverted and repaired so far (0 without physics)."""
@@ -81,6 +162,7 @@ class PhysicsLayer:
         """Forget the motion: the next :meth:`step` starts at rest (after a frame with no face)."""
         if self.sim is not None:
             self.sim.state = None
+        self.drive.reset()
 
     def step(self, weights: np.ndarray, world_pose: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One frame.
@@ -99,12 +181,14 @@ class PhysicsLayer:
         M : ndarray, float64, (n, 3)
             The output surface, rig space, metres: the energy's minimizer.
         simulated : ndarray, float64, (n, 3)
-            The spring mesh's surface alone.
+            The animation with the spring mesh's offsets.
         """
         animated = self.rig.evaluate(weights)
         if self.sim is None:
             return animated, animated
+        w, pose = self.drive(weights, world_pose, dt)
+        rest = self.rig.evaluate(w)[self.skin]
         simulated = animated.copy()
-        simulated[self.skin] = self.sim.advance(animated[self.skin], world_pose, dt)
+        simulated[self.skin] += self.sim.advance(rest, pose, dt) - rest
         M, _ = self.energy.combine(simulated)
         return M, simulated

@@ -77,11 +77,12 @@ class TetMesh:
         return self.X + shift
 
 
-def tet_volumes(X: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Signed volumes ``det(b - a, c - a, d - a) / 6`` of tetrahedra ``(a, b, c, d)``, (M,) float64."""
+def tet_volumes(X: np.ndarray, T: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """Signed volumes ``det(b - a, c - a, d - a) / 6`` of tetrahedra ``(a, b, c, d)``, (M,),
+    in ``dtype`` (float32 for a quick check of their signs: a third of the time)."""
     # Coordinate by coordinate on contiguous columns, faster than gathering rows for
-    # np.cross: it runs twice every simulated frame.
-    x, y, z = np.ascontiguousarray(np.asarray(X, dtype=np.float64).T)
+    # np.cross: it runs every simulated frame.
+    x, y, z = np.ascontiguousarray(np.asarray(X).T, dtype=dtype)
     a, b, c, d = T.T
     bx, by, bz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
     cx, cy, cz = x[c] - x[a], y[c] - y[a], z[c] - z[a]

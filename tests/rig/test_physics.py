@@ -57,6 +57,70 @@ def test_head_turn_makes_the_cheeks_trail_then_settle(layer_rig):
     assert (tet_volumes(layer.sim.state.x, layer.sim.mesh.T) > 0).all()
 
 
+def turn_response(rig, fps=30.0, seconds=1.5, **physics):
+    """The cheeks' motion over a 20° head turn stopped in 0.3 s (minimum jerk), then
+    stillness: times (s), their mean offset from the head along the turn (mm, signed:
+    negative behind it) and its mean magnitude (mm) each frame."""
+    layer = PhysicsLayer(rig, beta=1e6, **physics)
+    X = rig.neutral
+    free = layer.skin[~layer.sim.model.boundary[: len(layer.skin)]]
+    cheeks = free[(np.abs(X[free, 0]) > 0.03) & (X[free, 2] > 0.03) & (X[free, 1] < 0.0) & (X[free, 1] > -0.07)]
+    tangent = np.stack([X[cheeks, 2], np.zeros(len(cheeks)), -X[cheeks, 0]], axis=1)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    t = np.arange(int(seconds * fps)) / fps
+    s = np.clip(t / 0.3, 0, 1)
+    yaw = np.radians(20) * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    w = np.zeros(len(rig.names))
+    trail, size = [], []
+    for a in yaw:
+        M, _ = layer.step(w, _yaw(a), 1 / fps)
+        d = M[cheeks] - X[cheeks]
+        trail.append(1e3 * np.mean(np.einsum("ij,ij->i", d, tangent)))
+        size.append(1e3 * np.mean(np.linalg.norm(d, axis=1)))
+    assert layer.repaired == 0
+    return t, np.array(trail), np.array(size)
+
+
+def ringing_hz(t, trail, after=0.3):
+    """The frequency of the cheeks' ringing after the head stops: from the spacing of its
+    first six zero crossings (interpolated between frames)."""
+    keep = t > after
+    t, x = t[keep], trail[keep]
+    i = np.flatnonzero(np.sign(x[1:]) != np.sign(x[:-1]))
+    crossings = t[i] + (t[i + 1] - t[i]) * x[i] / (x[i] - x[i + 1])
+    assert len(crossings) >= 4, "no ringing to measure"
+    return 1 / (2 * np.mean(np.diff(crossings[:6])))
+
+
+@pytest.mark.parametrize("frequency", [5.0, 8.0])
+def test_the_face_rings_at_the_frequency_asked_for(layer_rig, frequency):
+    """--frequency, lightly damped (--damping-ratio 0.05) to leave ringing to time, measured
+    at 120 fps from the cheeks' motion: within 10% (measured 4.97 Hz for 5, 8.27 for 8)."""
+    t, trail, _ = turn_response(layer_rig, fps=120.0, frequency=frequency, damping_ratio=0.05)
+    assert abs(ringing_hz(t, trail) / frequency - 1) < 0.10
+
+
+def test_ringing_scales_as_the_square_root_of_stiffness_over_density(layer_rig):
+    """The springs' k four times as high doubles the ringing frequency; the tissue's ρ four
+    times as high halves it (within 15%), k and c given, not tuned."""
+    base = dict(fps=120.0, damping=2e-4)
+    k = 0.25
+    f = ringing_hz(*turn_response(layer_rig, stiffness=k, **base)[:2])
+    f_stiff = ringing_hz(*turn_response(layer_rig, stiffness=4 * k, **base)[:2])
+    f_heavy = ringing_hz(*turn_response(layer_rig, stiffness=4 * k, density=4 * 1050.0, **base)[:2])
+    assert abs(f_stiff / f / 2 - 1) < 0.15
+    assert abs(f_heavy / f - 1) < 0.15
+
+
+def test_quasi_static_offset_falls_as_one_over_k(layer_rig):
+    """Stiff enough to follow the turn quasi-statically (ringing at 30 and 60 Hz, far above
+    the turn's), the cheeks' peak offset is the head's acceleration times m/k: k four times as
+    high, the offset a quarter (within 15%). At 240 fps: tissue that rings above a video's
+    Nyquist frequency answers the frame-to-frame changes of the head's acceleration too."""
+    peaks = [turn_response(layer_rig, fps=240.0, seconds=0.6, frequency=f)[2].max() for f in (30.0, 60.0)]
+    assert abs(peaks[0] / peaks[1] / 4 - 1) < 0.15
+
+
 def test_beta_zero_keeps_the_physics_in_the_subspace(layer_rig):
     rig = layer_rig
     layer = PhysicsLayer(rig, beta=0.0)
