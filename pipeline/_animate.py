@@ -36,9 +36,10 @@ class AnimateConfig:
     """Options of ``physrig animate`` (see its ``--help``).
 
     ``beta`` is a number >= 0 or a ``.json``/``.npy`` map (:func:`rig.beta_map`);
-    ``stiffness`` (N/m), ``damping`` (N·s/m), ``density`` (kg/m³) and ``thickness``
-    (metres, None: the first of :attr:`rig.PhysicsLayer.THICKNESSES` the mesh takes) are the
-    spring mesh's; ``start``/``end`` seconds of the video; ``csv``/``glb``/``pc2``/``report``
+    ``frequency`` (Hz) and ``damping_ratio`` the tissue's ringing (:func:`rig.tune`), or ``stiffness`` (N/m)
+    and ``damping`` (N·s/m) set directly (None: from those), ``density`` (kg/m³) and
+    ``thickness`` (metres, None: the first of :attr:`rig.PhysicsLayer.THICKNESSES` the mesh
+    takes) are the spring mesh's; ``start``/``end`` seconds of the video; ``csv``/``glb``/``pc2``/``report``
     the exports (None: not written, but the report, which defaults to :attr:`report_path`);
     ``csv_fps`` the CSV's frame rate (None: the video's frames).
 
@@ -52,8 +53,10 @@ class AnimateConfig:
     output: Path = Path("out/animate.mp4")
     character: str | None = None
     beta: float | str | Path = 1.0
-    stiffness: float = 10.0
-    damping: float = 0.02
+    stiffness: float | None = None
+    damping: float | None = None
+    frequency: float = 8.0
+    damping_ratio: float = 0.5
     density: float = 1050.0
     thickness: float | None = None
     physics: bool = True
@@ -74,11 +77,12 @@ class AnimateConfig:
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
             raise UsageError(f"--layout must be one of {', '.join(LAYOUTS)}, found {self.layout!r}")
-        for name in ("stiffness", "density") + (("thickness",) if self.thickness is not None else ()):
-            if not getattr(self, name) > 0:
-                raise UsageError(f"--{name} must be positive, found {getattr(self, name)}")
-        if not self.damping >= 0:
-            raise UsageError(f"--damping must be zero or positive, found {self.damping}")
+        for name in ("stiffness", "density", "thickness", "frequency"):
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
+                raise UsageError(f"--{name.replace('_', '-')} must be positive, found {getattr(self, name)}")
+        for name in ("damping", "damping_ratio"):
+            if getattr(self, name) is not None and not getattr(self, name) >= 0:
+                raise UsageError(f"--{name.replace('_', '-')} must be zero or positive, found {getattr(self, name)}")
         if isinstance(self.beta, (str, Path)):
             if Path(self.beta).suffix.lower() not in BETA_MAPS:
                 raise UsageError(f"--beta must be a number >= 0 or a {'/'.join(BETA_MAPS)} map, found {str(self.beta)!r}")
@@ -192,7 +196,8 @@ class AnimateRun:
         if child is not None:
             child.start(self.spec)
         with _stage("simulate"):
-            self.physics = PhysicsLayer(ch, c.beta, c.stiffness, c.damping, c.density, c.thickness, c.physics)
+            self.physics = PhysicsLayer(ch, c.beta, c.stiffness, c.damping, c.density, c.thickness, c.physics,
+                                        c.frequency, c.damping_ratio)
         self.timings["setup_s"] = time.perf_counter() - clock
 
         # The track and the solve, from the cache when this video was seen with these settings.
@@ -359,7 +364,7 @@ class AnimateRun:
             "no_face_frames": _ranges([int(k) for k in np.flatnonzero(~present)]),
             "physics": {"on": c.physics, "repaired_tetrahedra": self.physics.repaired,
                         "beta": str(c.beta) if isinstance(c.beta, Path) else c.beta,
-                        "stiffness": c.stiffness, "damping": c.damping, "density": c.density,
+                        **self.physics.summary(), "density": c.density,
                         "thickness": self.physics.thickness, "triangles_left_out": self.physics.left_out},
             "character": c.character or "default",
             "outputs": {k: str(v) for k, v in (("video", c.output), ("csv", c.csv), ("glb", c.glb),

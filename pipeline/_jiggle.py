@@ -42,7 +42,11 @@ class JiggleConfig:
     amplitude, frequency : float
         The boundary's vertical shake, metres and Hz.
     substeps, iterations : int
-        Integrator steps per frame and local/global iterations per step.
+        Integrator steps per frame, and the most local/global iterations a step (length
+        springs; vector springs take one exact solve).
+    springs : {"vector", "length"}
+        Vector springs weighted as the finite elements of a uniform material (which resist
+        turning inside out), or the paper's equal rest-length springs.
     show_nodes : bool
         Draw boundary nodes red and free nodes blue, as in the paper's figure.
     """
@@ -64,6 +68,7 @@ class JiggleConfig:
     substeps: int = 2
     iterations: int = 8
     show_nodes: bool = False
+    springs: str = "vector"
 
 
 def load_surface(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -98,11 +103,15 @@ def read_boundary(path: Path, n_surface: int, n_nodes: int) -> np.ndarray:
     return mask
 
 
-def run_jiggle(config: JiggleConfig) -> int:
-    """Simulate and render the shaking body; returns the number of frames written."""
+def run_jiggle(config: JiggleConfig) -> tuple[int, int]:
+    """Simulate and render the shaking body; returns the number of frames written and how
+    many times a tetrahedron was inside out in them (summed over the frames)."""
+    import warnings
+    from dataclasses import replace
+
     from render import FaceRenderer, Mp4Writer, RenderOptions, draw_nodes
-    from rig import SpringIntegrator, SpringState, build_spring_model, extrude_shell, fill_closed, is_closed
-    from rig import belly
+    from rig import (SpringIntegrator, SpringState, belly, build_spring_model, extrude_shell, fem_weights,
+                     fill_closed, is_closed, tet_volumes)
 
     V, F = belly() if config.mesh is None else load_surface(config.mesh)
     closed = is_closed(F)
@@ -117,8 +126,11 @@ def run_jiggle(config: JiggleConfig) -> int:
         mask = (z < z.min() + 0.25 * (z.max() - z.min())) | (mesh.layer < 0)
     else:
         mask = None  # the shell's inner layer
-    model = build_spring_model(mesh, config.density, config.stiffness, config.damping, mask)
+    model = build_spring_model(mesh, config.density, config.stiffness, config.damping, mask, kind=config.springs)
+    if config.springs == "vector":  # at rest, the body's own pose: it is shaken, not turned
+        model = replace(model, weight=fem_weights(mesh, model.springs))
     sim = SpringIntegrator(model, config.substeps, config.iterations)
+    inverted = 0
     state = SpringState.at_rest(model)
     T = max(1, round(config.seconds * config.fps))
     dt = 1.0 / config.fps
@@ -140,6 +152,7 @@ def run_jiggle(config: JiggleConfig) -> int:
             if f:
                 sim.step(state, state, dt, targets=rest_boundary + shake(f * dt),
                          targets_from=rest_boundary + shake((f - 1) * dt))
+            inverted += int((tet_volumes(state.x, mesh.T) < 0).sum())
             surface = state.x[: mesh.n_surface]
             frame = renderer.render(surface, view)
             color = frame.color
@@ -148,4 +161,8 @@ def run_jiggle(config: JiggleConfig) -> int:
                                    model.boundary[: mesh.n_surface])
             writer.write(color)
             advance()
-    return T
+    if inverted:
+        warnings.warn(f"tetrahedra were inside out {inverted} times over the {T} frames"
+                      + (" (length springs do not resist it: try --springs vector)" if config.springs == "length" else ""),
+                      stacklevel=2)
+    return T, inverted

@@ -230,8 +230,15 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--beta", type=_beta, default=1.0, metavar="B|MAP",
                     help="weight of the simulation against the blendshape subspace: a number >= 0, or a per-vertex map "
                          "(.json regions or .npy)")
-    an.add_argument("--stiffness", type=_positive(float), default=10.0, help="spring stiffness k, N/m")
-    an.add_argument("--damping", type=_non_negative(float), default=0.02, help="spring damping c, N·s/m")
+    an.add_argument("--frequency", type=_positive(float), default=8.0,
+                    help="the soft tissue's natural frequency, Hz: the stiffness that makes the face ring at it after "
+                         "a head motion (on the character's own mesh)")
+    an.add_argument("--damping-ratio", type=_non_negative(float), default=0.5,
+                    help="the tissue's damping ratio (1: critically damped, no ringing)")
+    an.add_argument("--stiffness", type=_positive(float), default=None,
+                    help="spring stiffness k, N/m, instead of --frequency%(default).0s")
+    an.add_argument("--damping", type=_non_negative(float), default=None,
+                    help="spring damping c, N·s/m, instead of --damping-ratio%(default).0s")
     an.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
     an.add_argument("--thickness", type=_positive(float), default=None,
                     help="soft-tissue shell thickness, metres (default: 1 cm, or 5 or 2.5 mm where the mesh cannot take it)%(default).0s")
@@ -277,6 +284,10 @@ def build_parser() -> argparse.ArgumentParser:
     j.add_argument("--amplitude", type=_non_negative(float), default=0.03, help="shake amplitude, metres")
     j.add_argument("--frequency", type=_positive(float), default=2.0, help="shake frequency, Hz")
     j.add_argument("--substeps", type=_positive(int), default=2, help="integrator steps per frame")
-    j.add_argument("--iterations", type=_positive(int), default=8, help="local/global iterations per step")
+    j.add_argument("--iterations", type=_positive(int), default=8,
+                   help="the most local/global iterations a step (length springs)")
+    j.add_argument("--springs", choices=("vector", "length"), default="vector",
+                   help="vector: springs weighted as a uniform material's finite elements, which resist turning "
+                        "inside out; length: the paper's equal rest-length springs")
     j.add_argument("--show-nodes", action="store_true", help="draw boundary nodes red, free nodes blue")
     return p

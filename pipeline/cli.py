@@ -95,7 +95,7 @@ def _cmd_animate(args) -> int:
 
     config = AnimateConfig(
         video=args.video, output=args.output, character=args.character, beta=args.beta, stiffness=args.stiffness,
-        damping=args.damping, density=args.density, thickness=args.thickness, physics=not args.no_physics,
+        damping=args.damping, frequency=args.frequency, damping_ratio=args.damping_ratio, density=args.density, thickness=args.thickness, physics=not args.no_physics,
         layout=args.layout, csv=args.csv, csv_fps=args.csv_fps, glb=args.glb, pc2=args.pc2, report=args.report, start=args.start,
         end=args.end, focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration,
         cache=not args.no_cache, samples=args.samples,
@@ -121,10 +121,11 @@ def _cmd_jiggle(args) -> int:
         output=args.output, mesh=args.mesh, density=args.density, stiffness=args.stiffness, damping=args.damping,
         layers=args.layers, thickness=args.thickness, boundary=args.boundary, seconds=args.seconds, fps=args.fps,
         width=args.size[0], height=args.size[1], amplitude=args.amplitude, frequency=args.frequency,
-        substeps=args.substeps, iterations=args.iterations, show_nodes=args.show_nodes,
+        substeps=args.substeps, iterations=args.iterations, show_nodes=args.show_nodes, springs=args.springs,
     )
-    frames = run_jiggle(config)
-    print(f"wrote {config.output} ({frames} frames, {frames / config.fps:.2f} s)")
+    frames, inverted = run_jiggle(config)
+    print(f"wrote {config.output} ({frames} frames, {frames / config.fps:.2f} s; "
+          f"{inverted} tetrahedra inside out over them)")
     return 0
 
 

@@ -29,6 +29,16 @@ def test_belly_jiggles_to_mp4(physrig, tmp_path):
     assert np.abs(frames[3].astype(int) - frames[0].astype(int)).mean() > 0.5
 
 
+def test_soft_belly_keeps_every_tetrahedron_right_side_out(physrig, tmp_path):
+    """A tenth of the default stiffness, shaken for the whole default clip: vector springs
+    with finite-element weights turn no tetrahedron inside out (the paper's length springs
+    turned thousands at this stiffness)."""
+    proc = physrig("jiggle", "--stiffness", "20", "--size", "96x72", "-o", tmp_path / "soft.mp4")
+    assert proc.returncode == 0, proc.stderr
+    assert "(120 frames, 4.00 s; 0 tetrahedra inside out over them)" in proc.stdout, proc.stdout
+    assert "inside out" not in proc.stderr
+
+
 def test_open_mesh_gets_a_shell(physrig, tmp_path):
     from rig._shapes import icosphere
 
