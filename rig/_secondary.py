@@ -23,12 +23,19 @@ from rig._tetra import TetMesh, extrude_shell, tet_volumes
 
 
 def tet_quality(X: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Each tetrahedron's shape quality (M,), ``6√2 |V| / l_max³``: 1 for a regular one, near
-    0 for a sliver (flat) or a needle."""
-    longest = np.zeros(len(T))
+    """Each tetrahedron's shape quality (M,) float32, ``6√2 |V| / l_max³``: 1 for a regular
+    one, near 0 for a sliver (flat) or a needle."""
+    # Coordinate columns gathered once, in float32: it runs for every blendshape of a rig.
+    x, y, z = np.ascontiguousarray(np.asarray(X).T, dtype=np.float32)
+    corners = [(x[T[:, i]], y[T[:, i]], z[T[:, i]]) for i in range(4)]
+    longest = np.zeros(len(T), dtype=np.float32)
     for a, b in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
-        longest = np.maximum(longest, np.linalg.norm(X[T[:, a]] - X[T[:, b]], axis=1))
-    return 6.0 * np.sqrt(2.0) * np.abs(tet_volumes(X, T)) / np.maximum(longest, 1e-300) ** 3
+        d = [p - q for p, q in zip(corners[a], corners[b])]
+        longest = np.maximum(longest, d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz) = corners
+    bx, by, bz, cx, cy, cz, dx, dy, dz = bx - ax, by - ay, bz - az, cx - ax, cy - ay, cz - az, dx - ax, dy - ay, dz - az
+    volume = np.abs((by * cz - bz * cy) * dx + (bz * cx - bx * cz) * dy + (bx * cy - by * cx) * dz) / 6.0
+    return (6.0 * np.sqrt(2.0) * volume / np.maximum(longest, 1e-30) ** 1.5).astype(np.float32)
 
 
 def face_boundary(mesh: TetMesh, F: np.ndarray, thin: float = 0.5, flat: float = 0.0,
@@ -49,10 +56,11 @@ def face_boundary(mesh: TetMesh, F: np.ndarray, thin: float = 0.5, flat: float =
         mask[np.concatenate(loops)] = True
     mask[np.flatnonzero(mesh.depth < thin * mesh.depth.max())] = True
     if flat:
-        worst = tet_quality(mesh.X, mesh.T)
+        T = mesh.T[~mask[mesh.T].all(axis=1)]  # those with a node still free
+        worst = tet_quality(mesh.X, T)
         for surface in () if shapes is None else shapes:
-            worst = np.minimum(worst, tet_quality(mesh.rest_positions(surface), mesh.T))
-        mask[np.unique(mesh.T[worst < flat])] = True
+            worst = np.minimum(worst, tet_quality(mesh.rest_positions(surface), T))
+        mask[np.unique(T[worst < flat])] = True
     return mask
 
 

@@ -227,3 +227,13 @@ def test_still_head_on_its_rest_shape_stays_exactly_there(default_rig):
     for _ in range(30):
         out = sm.advance(V, np.eye(4), 1 / 30)
     assert np.abs(out - V).max() < 1e-9
+
+
+def test_tet_quality_is_one_for_a_regular_tetrahedron_and_falls_to_zero_when_flat():
+    from rig._secondary import tet_quality
+
+    regular = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=float)
+    T = np.array([[0, 1, 2, 3]])
+    assert tet_quality(regular, T)[0] == pytest.approx(1.0, rel=1e-6)
+    squashed = regular * [1.0, 1.0, 0.01]  # a hundredth as thick: a hundredth of the volume
+    assert tet_quality(squashed, T)[0] == pytest.approx(0.01, rel=1e-3)
