@@ -11,11 +11,7 @@ factored once (sparse Cholesky) and every solve is a back-substitution.
   ``A x = M y/h'² + L((k + c/h') r + (c/h')(x̂ - r̂))`` (``r`` the rest shape at the step's
   end, ``r̂`` its scheme's past value: the springs' rest vectors are ``G r``): one solve,
   exact to round-off.
-- ``length`` springs (Liu, Bargteil, O'Brien, Kavan 2013): local/global iterations, each
-  spring projected onto its rest length (local) then ``A x = M y/h'² + Gᵀ(k r/|e| +
-  (c/h')(e_n·e)/|e|²) e`` solved (global), until the step's residual ``|A x - b(x)|`` falls
-  below ``tolerance`` times where it started, accelerated by Chebyshev's semi-iterative
-  method (Wang 2015) with the iteration's contraction measured on its first steps.
+- ``length`` springs: local/global iterations to a tolerance (``rig._local_global``).
 
 Two schemes share that form. Implicit Euler: ``h' = h``, ``x̂ = x_n``,
 ``y = x_n + h v_n + h² a_ext``. BDF2 (the default): ``h' = 2h/3``,
@@ -33,6 +29,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from physrig import SimulationError, UsageError
+from rig._local_global import LocalGlobal
+from rig._rest_curve import RestCurve, quintic, quintic_weights, rest_jet
 from rig._spring import SpringModel, SpringState
 
 try:  # a sparse Cholesky factor back-substitutes faster than SuperLU's LU
@@ -73,27 +71,7 @@ def substeps_for(omega: float, dt: float, omega_h: float) -> int:
     return max(1, int(math.ceil(omega * dt / omega_h - 1e-9)))
 
 
-def _hermite(alpha, p0, p1, d0, d1):
-    """The cubic Hermite curve from ``p0`` to ``p1`` with tangents ``d0`` and ``d1`` at ``alpha``."""
-    a2, a3 = alpha * alpha, alpha * alpha * alpha
-    out = (2 * a3 - 3 * a2 + 1) * p0
-    out += (-2 * a3 + 3 * a2) * p1
-    if a3 - 2 * a2 + alpha:
-        out += (a3 - 2 * a2 + alpha) * d0
-    out += (a3 - a2) * d1
-    return out
-
-
-def _rigid_fit(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares rotation and translation taking points ``P`` (n, 3) to ``Q`` (Kabsch)."""
-    cp, cq = P.mean(axis=0), Q.mean(axis=0)
-    U, _, Wt = np.linalg.svd((P - cp).T @ (Q - cq))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Wt.T @ U.T))])
-    R = Wt.T @ D @ U.T
-    return R, cq - R @ cp
-
-
-class SpringIntegrator:
+class SpringIntegrator(LocalGlobal):
     """Implicit steps of a :class:`SpringModel`: BDF2 by default, implicit Euler as an option,
     each step converged (the module's notes).
 
@@ -170,96 +148,6 @@ class SpringIntegrator:
             self._factors[key] = (self.factorize(A_ff), rows[:, self._bound].tocsr(), A_ff)
         return self._factors[key]
 
-    def _spring_vectors(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The active springs' vectors ``x_i - x_j`` (S', 3) and lengths (S',)."""
-        e = self._G @ x
-        return e, np.sqrt(np.einsum("ij,ij->i", e, e))
-
-    def rest_lengths(self, x: np.ndarray) -> np.ndarray:
-        """Spring lengths (S,) of a rest shape ``x`` (N, 3), for :meth:`step`'s ``rest_length``.
-
-        Only the springs that act on free nodes are measured; the others keep the
-        model's rest length (they enter no equation).
-        """
-        r = self.model.rest_length.copy()
-        r[self._active] = self._spring_vectors(x)[1]
-        return r
-
-    def _objective(self, x, springs, y, kr, he) -> float:
-        """The implicit step's energy (``length`` springs): inertia ``|x - y|²_M / 2h'²`` plus the springs'."""
-        free = self._free
-        d = x[free] - y[free]
-        stretch = springs[1] - kr / self.model.stiffness
-        inertia = float(np.einsum("i,ij,ij->", self.model.mass[free], d, d)) / (2 * he ** 2)
-        return inertia + 0.5 * self.model.stiffness * float(self.model.weights[self._active] @ (stretch * stretch))
-
-    def _initial_guess(self, x, y, b_from, b_to, kr, he):
-        """Where the local/global iterations start, with its spring vectors: the inertial
-        prediction ``y``, or the nodes carried rigidly with the boundary's motion over the
-        step, whichever has the lower step energy (iterations turn a large rotation into the
-        springs only slowly; they converge to the same step either way)."""
-        guess = y.copy()
-        guess[self._bound] = b_to
-        springs = self._spring_vectors(guess)
-        if len(self._bound) < 3 or np.abs(b_to - b_from).max() < 1e-12:
-            return guess, springs
-        every = max(1, len(b_from) // 256)  # a rigid motion is fixed by a few hundred points
-        R, t = _rigid_fit(b_from[::every], b_to[::every])
-        carried = x @ R.T + t
-        carried[self._bound] = b_to
-        carried_springs = self._spring_vectors(carried)
-        if self._objective(carried, carried_springs, y, kr, he) < self._objective(guess, springs, y, kr, he):
-            return carried, carried_springs
-        return guess, springs
-
-    def _local(self, springs: tuple[np.ndarray, np.ndarray], e_n: np.ndarray, kr: np.ndarray, ch: float) -> np.ndarray:
-        """The local step's right-hand side (free nodes, 3) of ``length`` springs: each
-        projected onto its rest length, ``Gᵀ (k r/|e| + c/h' (e_n·e)/|e|²) e``, from the
-        springs' vectors and lengths ``springs`` at the iterate and ``e_n`` at the step's start."""
-        e, length = springs
-        collapsed = length <= 1e-12
-        if collapsed.any():  # a collapsed spring keeps its direction from the last step
-            e = e.copy()
-            e[collapsed] = e_n[collapsed]
-            length = np.sqrt(np.einsum("ij,ij->i", e, e))
-        inv = 1.0 / length
-        if ch:
-            scale = inv * (kr + ch * np.einsum("ij,ij->i", e_n, e) * inv)
-        else:
-            scale = kr * inv
-        return self._GT_free @ (scale[:, None] * e)
-
-    def _iterate(self, factor, A_ff, fixed_rhs, xk, springs, e_n, kr, ch) -> tuple[int, float]:
-        """Local/global iterations of one ``length`` step, ``xk`` (N, 3) updated in place from
-        its initial guess; returns the iterations taken and the relative residual left."""
-        free = self._free
-        xf = xk[free]
-        rhs = fixed_rhs + self._local(springs, e_n, kr, ch)
-        res0 = res = float(np.linalg.norm(A_ff @ xf - rhs)) if self.tolerance else 1.0
-        prev, omega, rho, it = xf, 1.0, 0.0, 0
-        steps: list[float] = []
-        while it < self.iterations and res > self.tolerance * res0 and res > 0:
-            plain = factor.solve(rhs)  # the global step
-            it += 1
-            if self.acceleration and it <= self.DELAY:
-                steps.append(float(np.linalg.norm(plain - xf)))
-                if it == self.DELAY and steps[0] > 0:  # the plain iteration's contraction, measured
-                    rho = min(max((steps[-1] / steps[0]) ** (1 / (self.DELAY - 1)), 0.0), 0.995)
-            if rho and it > self.DELAY:
-                omega = 2 / (2 - rho ** 2) if it == self.DELAY + 1 else 4 / (4 - rho ** 2 * omega)
-                new = omega * (plain - prev) + prev
-            else:
-                new = plain
-            prev, xf = xf, new
-            xk[free] = xf
-            if it < self.iterations or self.tolerance:
-                rhs = fixed_rhs + self._local(self._spring_vectors(xk), e_n, kr, ch)
-                if self.tolerance:
-                    last, res = res, float(np.linalg.norm(A_ff @ xf - rhs))
-                    if rho and res > 2 * last:  # the acceleration overshoots here: go on plainly
-                        rho, omega = 0.0, 1.0
-        return it, res / res0 if res0 > 0 else 0.0
-
     def step(self, state_in: SpringState, state_out: SpringState, dt: float,
              targets: np.ndarray | None = None, rest_length: np.ndarray | None = None,
              forces: np.ndarray | None = None, targets_from: np.ndarray | None = None,
@@ -287,8 +175,9 @@ class SpringIntegrator:
         rest : ndarray, (N, 3), optional
             ``vector`` springs' rest shape at the end of the step, turned with the body
             (only its edge vectors matter); default the model's ``X``. That at its start is
-            the state's (``state_in.rest``); between the two the substeps follow a cubic whose
-            tangents are the last two frames' changes (``state_in.rest_step``).
+            the state's (``state_in.rest``); between the two the substeps follow a quintic
+            whose velocity and acceleration at each frame are the rest's backward
+            differences there (``state_in.rest_jet``).
 
         Raises
         ------
@@ -311,9 +200,12 @@ class SpringIntegrator:
         if m.kind == "vector":
             r1 = m.X if rest is None else np.asarray(rest, dtype=np.float64)
             r0 = r1 if state_in.rest is None else state_in.rest
-            r_prev = r0 if state_in.rest_prev is None else state_in.rest_prev
-            x, v, x_prev, v_prev, r, r_prev, d = self._vector_steps(state_in, h, b0, b1, r0, r1, r_prev, accel, on_rest)
-            state_out.rest, state_out.rest_prev, state_out.rest_step, state_out.bound_on_rest = r, r_prev, d, on_rest
+            if on_rest:
+                x, v, x_prev, v_prev, curve = self._on_rest_steps(state_in, h, r0, r1, accel)
+                r_prev = None
+            else:
+                x, v, x_prev, v_prev, r_prev, curve = self._vector_steps(state_in, h, b0, b1, r0, r1, accel)
+            state_out.rest, state_out.rest_prev, state_out.rest_jet, state_out.bound_on_rest = r1, r_prev, curve, on_rest
         else:
             r1 = m.rest_length if rest_length is None else np.asarray(rest_length, dtype=np.float64)
             r0 = r1 if rest_length_from is None else np.asarray(rest_length_from, dtype=np.float64)
@@ -329,118 +221,110 @@ class SpringIntegrator:
                 f"{self.model.stiffness:g} N/m; lower the stiffness, raise the damping or the substeps, or check the forces"
             )
 
-    def _vector_steps(self, state, h, b0, b1, r0, r1, r_prev, accel, on_rest):
-        """The substeps of ``vector`` springs: each one linear solve for the free nodes.
-
-        ``on_rest``: the boundary stands on the rest shape throughout (a face on its skull);
-        then the springs to it pull only towards the rest, and the substeps carry the free
-        nodes alone. Otherwise all nodes, free ones first, so that every part is a slice."""
-        free = self._free
-        x, v, x_prev, v_prev = state.x, state.v, state.x_prev, state.v_prev
-        rows = free if on_rest else self._perm
+    def _vector_steps(self, state, h, b0, b1, r0, r1, accel):
+        """The substeps of ``vector`` springs whose boundary is given: each one linear solve
+        for all nodes, free ones first, so that every part is a slice. A state that stood on
+        its rest (whose boundary's past is not kept) starts afresh, with an implicit Euler step."""
+        rows = self._perm
+        fresh = state.bound_on_rest
+        x, v = state.x, state.v
+        x_prev, v_prev = (None, None) if fresh else (state.x_prev, state.v_prev)
+        r_prev = r0 if fresh or state.rest_prev is None else state.rest_prev
         a = accel[rows] if accel.strides[0] else accel
         X, Xp, V, Vp, R0, R1, Rp = (None if arr is None else arr[rows] for arr in (x, x_prev, v, v_prev, r0, r1, r_prev))
-        # The rest shape between frames: a cubic through both with the frames' backward
-        # differences as tangents, so that its velocity does not jump at each frame (a jump is
-        # an impulse that sets stiff tissue ringing at the frame rate).
-        d1 = r1 - r0
-        d0 = d1 if state.rest_step is None else state.rest_step
-        D0, D1 = d0[rows], d1[rows]
-        X, V, Xp, Vp = self._substeps(h, X, V, Xp, Vp, R0, R1, Rp, D0, D1, a, b0, b1, on_rest)
+        curve = state.rest_jet if isinstance(state.rest_jet, RestCurve) and state.rest_jet.rows == "all" else None
+        v0, a0, v1, a1 = rest_jet(r0, r1, curve)
+        X, V, Xp, Vp = self._substeps(h, X, V, Xp, Vp, R0, R1, Rp, [arr[rows] for arr in (v0, a0, v1, a1)], a, b0, b1, False)
         n = self.substeps
-        r_before = r0 if n == 1 else _hermite(1 - 1 / n, r0, r1, d0, d1)  # the rest shape a substep ago
-        if not on_rest:
-            inv = self._inverse_perm
-            return X[inv], V[inv], Xp[inv], Vp[inv], r1, r_before, d1
-        # The boundary moves with the rest shape: its parts are the rest's, the free rows the solve's.
-        x_out, xp_out = r1.copy(), r_before.copy()
-        v_out = (r1 - r_before) / h
-        vp_out = v_out.copy() if n > 1 else v.copy()
+        r_before = r0 if n == 1 else quintic(1 - 1 / n, r0, v0, a0, r1, v1, a1)  # the rest shape a substep ago
+        inv = self._inverse_perm
+        return X[inv], V[inv], Xp[inv], Vp[inv], r_before, RestCurve("all", r0, r1, r_before, v1, a1)
+
+    def _on_rest_steps(self, state, h, r0, r1, accel):
+        """The substeps of ``vector`` springs whose boundary stands on the rest shape (a face on
+        its skull): the springs to it pull only towards the rest, and the free nodes alone are
+        carried, their rest curve kept between frames in ``state.rest_jet``. The boundary's
+        rows of the velocities and of the positions a substep ago are the rest's (its mean
+        velocity over the frame, its place at the end): nothing on the rest reads them."""
+        free = self._free
+        X, V = state.x[free], state.v[free]
+        Xp, Vp = (None, None) if state.x_prev is None else (state.x_prev[free], state.v_prev[free])
+        curve = state.rest_jet if isinstance(state.rest_jet, RestCurve) and state.rest_jet.rows == "free" else None
+        R1 = r1[free]
+        if curve is None:
+            R0 = r0[free]
+            Rp = R0
+        else:
+            R0, Rp = curve.end, curve.before
+        v0, a0, v1, a1 = rest_jet(R0, R1, curve)
+        a = accel[free] if accel.strides[0] else accel
+        X, V, Xp, Vp = self._substeps(h, X, V, Xp, Vp, R0, R1, Rp, [v0, a0, v1, a1], a, None, None, True)
+        n = self.substeps
+        R_before = R0 if n == 1 else quintic(1 - 1 / n, R0, v0, a0, R1, v1, a1)
+        x_out, xp_out = r1.copy(), r1.copy()
+        v_out = r1 - r0
+        v_out /= n * h
+        vp_out = v_out.copy()
         for arr, part in ((x_out, X), (xp_out, Xp), (v_out, V), (vp_out, Vp)):
             arr[free] = part
-        return x_out, v_out, xp_out, vp_out, r1, r_before, d1
+        return x_out, v_out, xp_out, vp_out, RestCurve("free", R0, R1, R_before, v1, a1)
 
-    def _substeps(self, h, X, V, Xp, Vp, R0, R1, Rp, D0, D1, A, b0, b1, on_rest):
+    def _substeps(self, h, X, V, Xp, Vp, R0, R1, Rp, jet, A, b0, b1, on_rest):
         """The substeps over the nodes given (the free ones first), linear solves; returns the
         positions and velocities at the end and a substep before."""
         m = self.model
-        nf = len(self._free)
+        nf, n = len(self._free), self.substeps
         mass = m.mass[self._free, None]
         k = m.stiffness
-        R = R0
         gravity = bool(A.strides[0]) or bool(np.any(A[:1]))  # forces, or gravity broadcast to every node
-        for sub in range(1, self.substeps + 1):
-            alpha = sub / self.substeps
-            R_sub = _hermite(alpha, R0, R1, D0, D1) if sub < self.substeps else R1
-            if self.scheme == "bdf2" and Xp is not None:  # x̂, and the scheme's past deviation from the rest, x̂ - r̂
-                he = 2.0 * h / 3.0
+        # Each substep's springs pull towards (k + ch) r - ch r̂ (r the rest at its end, r̂ the
+        # scheme's past of it; ch x̂ joins below): combinations of the rest curve's end points
+        # and derivatives and the rest a substep before the frame, formed in one product.
+        at = np.zeros((n + 2, 7))  # the rest a substep before the frame, at its start, ..., at its end
+        at[0, 6], at[1, 0] = 1.0, 1.0
+        for s in range(1, n + 1):
+            at[s + 1, :6] = quintic_weights(s / n)
+        bdf2 = [self.scheme == "bdf2" and (Xp is not None or s > 1) for s in range(1, n + 1)]
+        he = [2.0 * h / 3.0 if b else h for b in bdf2]
+        ch = [m.damping / e for e in he]
+        pull = np.array([(k + c) * at[s + 1] - c * ((4.0 * at[s] - at[s - 1]) / 3.0 if b else at[s])
+                         for s, b, c in zip(range(1, n + 1), bdf2, ch)])
+        curve = np.stack([R0, jet[0], jet[1], R1, jet[2], jet[3], Rp if Rp is not None else R0]).reshape(7, -1)
+        pulls = (pull @ curve).reshape(n, -1, 3)
+        for sub in range(1, n + 1):
+            e, c = he[sub - 1], ch[sub - 1]
+            if bdf2[sub - 1]:  # x̂, and the inertial prediction
                 hat = 4.0 * X
                 hat -= Xp
                 hat /= 3.0
                 y = 4.0 * V[:nf]
                 y -= Vp[:nf]
-                y *= he / 3.0
+                y *= e / 3.0
                 y += hat[:nf]
-                past = 4.0 * R
-                past -= Rp
-                past /= -3.0
-                past += hat
             else:
-                he, hat = h, X
+                hat = X
                 y = X[:nf] + h * V[:nf]
-                past = X - R
             if gravity:
-                y += he ** 2 * A[:nf]
-            factor, _, A_ff = self._system(he)
-            ch = m.damping / he
+                y += e ** 2 * A[:nf]
+            factor, _, A_ff = self._system(e)
             # The free rows of L((k + ch) r + ch (x̂ - r̂)) - (k + ch) L_fb x_b: the springs to the
             # boundary pull towards it as it stands, those between free nodes towards the rest.
-            spring = past[:nf] * ch
-            spring += (k + ch) * R_sub[:nf]
+            spring = hat[:nf] * c
+            spring += pulls[sub - 1, :nf]
             rhs = self._L_ff @ spring
-            y *= mass / he ** 2
+            y *= mass / e ** 2
             rhs += y
             if not on_rest:
+                alpha = sub / n
                 xb = (1 - alpha) * b0 + alpha * b1
-                rhs += self._L_fb @ ((k + ch) * (R_sub[nf:] - xb) + ch * past[nf:])
+                rhs += self._L_fb @ (pulls[sub - 1, nf:] + c * hat[nf:] - (k + c) * xb)
             xf = factor.solve(rhs)
-            if sub == self.substeps:  # the residual of the last solve, for the report
+            if sub == n:  # the residual of the last solve, for the report
                 scale = float(np.linalg.norm(rhs))
                 self.stats.append((1, float(np.linalg.norm(A_ff @ xf - rhs)) / scale if scale > 0 else 0.0))
             X_new = xf if on_rest else np.concatenate([xf, xb])
             V_new = X_new - hat
-            V_new /= he
+            V_new /= e
             Xp, Vp, X, V = X, V, X_new, V_new
-            Rp, R = R, R_sub
         self._check(X, h)
         return X, V, Xp, Vp
-
-    def _length_steps(self, state, h, b0, b1, r0, r1, accel):
-        """The substeps of ``length`` springs: local/global iterations each (:meth:`_iterate`)."""
-        m = self.model
-        free, bound, G = self._free, self._bound, self._G
-        x, v, x_prev, v_prev = state.x.copy(), state.v.copy(), state.x_prev, state.v_prev
-        for sub in range(1, self.substeps + 1):
-            alpha = sub / self.substeps
-            xb = (1 - alpha) * b0 + alpha * b1
-            if self.scheme == "bdf2" and x_prev is not None:
-                he = 2.0 * h / 3.0
-                base = (4.0 * x - x_prev) / 3.0
-                y = base + he * (4.0 * v - v_prev) / 3.0 + he ** 2 * accel
-            else:
-                he, base = h, x
-                y = x + h * v + h ** 2 * accel
-            factor, A_fb, A_ff = self._system(he)
-            ch = m.damping / he
-            kr = m.stiffness * ((1 - alpha) * r0 + alpha * r1)
-            e_n = G @ base
-            # The dashpots' isotropic part, ch L x̂, and the constant part of their local term,
-            # -ch Gᵀ e_n, cancel (e_n = G x̂): what is left of them is in _local.
-            fixed_rhs = (m.mass[free, None] / he ** 2) * y[free] - A_fb @ xb
-            xk, springs = self._initial_guess(x, y, x[bound], xb, kr, he)
-            self.stats.append(self._iterate(factor, A_ff, fixed_rhs, xk, springs, e_n, kr, ch))
-            self._check(xk, h)
-            x_prev, v_prev = x, v
-            v = (xk - base) / he
-            x = xk
-        return x, v, x_prev, v_prev

@@ -24,6 +24,7 @@ rest vectors turn with the body).
 
 from __future__ import annotations
 
+import copy
 import functools
 import warnings
 from dataclasses import dataclass, field
@@ -113,8 +114,9 @@ class SpringState:
 
     ``x_prev`` and ``v_prev`` hold the previous step's, which BDF2 needs (None before
     the first step, which is then an implicit-Euler step); ``rest`` and ``rest_prev`` the
-    ``vector`` springs' rest shape (N, 3) at this step and the one before, and ``rest_step``
-    its change over the last frame (the tangent the next frame's rest curve starts with).
+    ``vector`` springs' rest shape (N, 3) at this step and a substep before (None while the
+    boundary stands on the rest); ``rest_jet`` where the next frame's rest curve starts
+    (:class:`rig._integrator.RestCurve`).
     ``bound_on_rest`` says that the boundary nodes stand on ``rest`` (and stood on
     ``rest_prev``): then a step given no targets keeps them on the rest shape, and moves
     the free nodes alone.
@@ -127,7 +129,7 @@ class SpringState:
     rest: np.ndarray | None = None
     rest_prev: np.ndarray | None = None
     bound_on_rest: bool = False
-    rest_step: np.ndarray | None = None
+    rest_jet: object | None = None
 
     @classmethod
     def at_rest(cls, model: SpringModel) -> "SpringState":
@@ -136,7 +138,8 @@ class SpringState:
     def copy(self) -> "SpringState":
         keep = lambda a: None if a is None else a.copy()  # noqa: E731
         return SpringState(self.x.copy(), self.v.copy(), keep(self.x_prev), keep(self.v_prev), keep(self.rest),
-                           keep(self.rest_prev), self.bound_on_rest, keep(self.rest_step))
+                           keep(self.rest_prev), self.bound_on_rest,
+                           copy.deepcopy(self.rest_jet))
 
 
 def node_masses(X: np.ndarray, T: np.ndarray, density: float) -> np.ndarray:

@@ -184,7 +184,8 @@ def reference_frames(model, rests, dt, substeps):
     """An independent solve of the face's steps: each BDF2 substep (implicit Euler first)
     minimizes the step's energy over all free nodes, assembled here from the springs and
     factored by SuperLU, the boundary on the rest shape; between frames the rest follows the
-    cubic Hermite curve whose tangents are the frames' backward differences."""
+    quintic Hermite curve whose velocity and acceleration at a frame are the rest's
+    second-order backward differences there."""
     i, j = model.springs.T
     w = model.weights
     N = len(model.X)
@@ -204,19 +205,24 @@ def reference_frames(model, rests, dt, substeps):
         x[free] = lu.solve(rhs[free] - A_fb @ r[bound])
         return x
 
-    def hermite(a, p0, p1, d0, d1):
-        return (2 * a ** 3 - 3 * a ** 2 + 1) * p0 + (a ** 3 - 2 * a ** 2 + a) * d0 + (3 * a ** 2 - 2 * a ** 3) * p1 \
-            + (a ** 3 - a ** 2) * d1
+    def quintic(t, p0, v0, a0, p1, v1, a1):
+        return ((1 - 10 * t ** 3 + 15 * t ** 4 - 6 * t ** 5) * p0 + (10 * t ** 3 - 15 * t ** 4 + 6 * t ** 5) * p1
+                + (t - 6 * t ** 3 + 8 * t ** 4 - 3 * t ** 5) * v0 + (-4 * t ** 3 + 7 * t ** 4 - 3 * t ** 5) * v1
+                + (t ** 2 - 3 * t ** 3 + 3 * t ** 4 - t ** 5) / 2 * a0 + (t ** 3 - 2 * t ** 4 + t ** 5) / 2 * a1)
 
     x, v, x_prev, v_prev, r_prev = rests[0].copy(), np.zeros_like(rests[0]), None, None, None
     out = []
-    r, d_last = rests[0], None
-    for r_next in rests[1:]:
-        d = r_next - r
-        d0 = d if d_last is None else d_last
+    for n in range(1, len(rests)):
+        r, r_next = rests[n - 1], rests[n]
+        if n == 1:  # the rest moving steadily
+            v0 = v1 = r_next - r
+            a0 = a1 = np.zeros_like(r)
+        else:  # velocity and acceleration at each frame: second-order backward differences
+            v0, a0 = v1, a1
+            v1, a1 = 1.5 * r_next - 2 * r + 0.5 * rests[n - 2], r_next - 2 * r + rests[n - 2]
         for s in range(1, substeps + 1):
-            r_sub = hermite(s / substeps, r, r_next, d0, d)
-            r_now = hermite((s - 1) / substeps, r, r_next, d0, d)
+            r_sub = quintic(s / substeps, r, v0, a0, r_next, v1, a1)
+            r_now = quintic((s - 1) / substeps, r, v0, a0, r_next, v1, a1)
             h = dt / substeps
             if x_prev is None:
                 he, hat, rhat = h, x, r_now
@@ -228,7 +234,6 @@ def reference_frames(model, rests, dt, substeps):
             x_new = solve(he, y, r_sub, hat - rhat)
             x_prev, v_prev, r_prev = x, v, r_now
             x, v = x_new, (x_new - hat) / he
-        r, d_last = r_next, d
         out.append(x)
     return out
 

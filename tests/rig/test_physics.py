@@ -115,10 +115,11 @@ def test_ringing_scales_as_the_square_root_of_stiffness_over_density(layer_rig):
 def test_quasi_static_offset_falls_as_one_over_k(layer_rig):
     """Stiff enough to follow the turn quasi-statically (ringing at 30 and 60 Hz, far above
     the turn's), the cheeks' peak offset is the head's acceleration times m/k: k four times as
-    high, the offset a quarter (within 15%). At 240 fps: tissue that rings above a video's
-    Nyquist frequency answers the frame-to-frame changes of the head's acceleration too."""
-    peaks = [turn_response(layer_rig, fps=240.0, seconds=0.6, frequency=f)[2].max() for f in (30.0, 60.0)]
-    assert abs(peaks[0] / peaks[1] / 4 - 1) < 0.15
+    high, the offset a quarter (within 15%), at a video's 30 fps as at 240 (the rest shape
+    between frames is smooth to its acceleration: measured 4.03 and 4.01)."""
+    for fps in (30.0, 240.0):
+        peaks = [turn_response(layer_rig, fps=fps, seconds=0.6, frequency=f)[2].max() for f in (30.0, 60.0)]
+        assert abs(peaks[0] / peaks[1] / 4 - 1) < 0.15, fps
 
 
 def test_beta_zero_keeps_the_physics_in_the_subspace(layer_rig):
