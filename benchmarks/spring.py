@@ -6,7 +6,7 @@ damping ratio; each step one back-substitution of the factored system).
 
 physrig's integrator (the system matrix M/h'² + (k + c/h') L factored once) against a
 baseline that solves the same implicit step with a fresh sparse solve (scipy's spsolve)
-every time, on the same head-shake sequence, in one run. Prints node, spring and
+every time, on the same head-shake sequence, in one run, 25 frames at a time in turn. Prints node, spring and
 tetrahedron counts, medians, the ratio, the largest difference between the two results,
 the iterations and residuals, and the core count. ``--plot`` also draws the cheeks' mean
 offset along a 20° head turn stopped in 0.3 s against time, through the physics physrig
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import time
 
 import numpy as np
@@ -52,14 +51,20 @@ def head_turn(frames: int, fps: float, degrees: float = 20.0, seconds: float = 0
     return P
 
 
-def run(sm, surface, poses, dt):
-    sm.reset(surface, poses[0])
-    times, out = [], None
-    for P in poses[1:]:
-        t = time.perf_counter()
-        out = sm.advance(surface, P, dt)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times) * 1000, out
+def run(sims, surface, poses, dt, block=25):
+    """The frames stepped by each simulation in turn, ``block`` frames at a time (so that the
+    machine's slow moments fall on both alike, each on warm caches); returns each one's
+    per-frame times (ms) and last output."""
+    for sm in sims:
+        sm.reset(surface, poses[0])
+    times, outs = [[] for _ in sims], [None] * len(sims)
+    for start in range(1, len(poses), block):
+        for i, sm in enumerate(sims):
+            for P in poses[start:start + block]:
+                t = time.perf_counter()
+                outs[i] = sm.advance(surface, P, dt)
+                times[i].append(1000 * (time.perf_counter() - t))
+    return [np.array(t) for t in times], outs
 
 
 def cheek_trail(rig, poses, fps, **physics):
@@ -131,17 +136,17 @@ def main() -> None:
           f"c {m.damping:.4g} N s/m ({PhysicsLayer.FREQUENCY:g} Hz, damping ratio {PhysicsLayer.DAMPING_RATIO:g}); "
           f"{os.cpu_count()} cores")
     poses = head_shake(args.frames + 1, 30.0)
-    ours, out_ours = run(sm, V, poses, 1 / 30)
-    stats = np.array(sm.integrator.stats)
 
     class Baseline(SpringIntegrator):
         factorize = FreshSolve
 
     base = SecondaryMotion(sm.mesh, m, Baseline(m, sm.integrator.substeps))
-    theirs, out_base = run(base, V, poses, 1 / 30)
-    print(f"physrig (factored once): {ours:7.2f} ms/frame (median)")
-    print(f"baseline (fresh solve):  {theirs:7.2f} ms/frame (median)")
-    print(f"ratio baseline/physrig:  {theirs / ours:7.1f}x; results differ by at most {np.abs(out_ours - out_base).max():.1e} m")
+    (ours, theirs), (out_ours, out_base) = run([sm, base], V, poses, 1 / 30)
+    stats = np.array(sm.integrator.stats)
+    print(f"physrig (factored once): {np.median(ours):7.2f} ms/frame (median)")
+    print(f"baseline (fresh solve):  {np.median(theirs):7.2f} ms/frame (median)")
+    print(f"ratio baseline/physrig:  {np.median(theirs) / np.median(ours):7.1f}x; "
+          f"results differ by at most {np.abs(out_ours - out_base).max():.1e} m")
     print(f"iterations a step: median {np.median(stats[:, 0]):g}, max {stats[:, 0].max():g}; relative residual: "
           f"median {np.median(stats[:, 1]):.1e}, max {stats[:, 1].max():.1e}")
     if args.plot:
