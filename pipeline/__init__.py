@@ -35,6 +35,11 @@ _WHERE = {
     "run_clone": "pipeline._clone",
     "AnimateConfig": "pipeline._animate",
     "run_animate": "pipeline._animate",
+    "BatchConfig": "pipeline._batch",
+    "TakeSpec": "pipeline._batch",
+    "collect_takes": "pipeline._batch",
+    "run_batch": "pipeline._batch_pool",
+    "run_take": "pipeline._batch",
     "JiggleConfig": "pipeline._jiggle",
     "run_jiggle": "pipeline._jiggle",
 }

@@ -85,6 +85,49 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def _animate_options(an: argparse.ArgumentParser, exports: bool = True) -> None:
+    """``physrig animate``'s options of the character, the physics, the calibration and the
+    picture (``physrig batch`` gives them to every take); ``exports``: also the export paths."""
+    an.add_argument("--character", default=None, metavar="MESH|RIG",
+                    help="the character: a mesh (.obj/.glb, cloned), a rig with the 52 shapes, or 'canonical-face' "
+                         "(MediaPipe's canonical face) (default: the built-in head)%(default).0s")
+    an.add_argument("--beta", type=_beta, default=1.0, metavar="B|MAP",
+                    help="weight of the simulation against the blendshape subspace: a number >= 0, or a per-vertex map "
+                         "(.json regions or .npy)")
+    an.add_argument("--frequency", type=_positive(float), default=8.0,
+                    help="the soft tissue's natural frequency, Hz: the stiffness that makes the face ring at it after "
+                         "a head motion (on the character's own mesh)")
+    an.add_argument("--damping-ratio", type=_non_negative(float), default=0.5,
+                    help="the tissue's damping ratio (1: critically damped, no ringing)")
+    an.add_argument("--stiffness", type=_positive(float), default=None,
+                    help="spring stiffness k, N/m, instead of --frequency%(default).0s")
+    an.add_argument("--damping", type=_non_negative(float), default=None,
+                    help="spring damping c, N·s/m, instead of --damping-ratio%(default).0s")
+    an.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
+    an.add_argument("--thickness", type=_positive(float), default=None,
+                    help="soft-tissue shell thickness, metres (default: 1 cm, or 5 or 2.5 mm where the mesh cannot take it)%(default).0s")
+    an.add_argument("--no-physics", action="store_true", help="the blendshape animation alone, no spring mesh")
+    an.add_argument("--layout", choices=("side-by-side", "render"), default="side-by-side",
+                    help="the input with its landmarks beside the render, or the render alone")
+    an.add_argument("--csv-fps", type=_csv_fps, default=60.0, metavar="FPS|source", help=_CSV_FPS_HELP)
+    an.add_argument("--start", type=_non_negative(float), default=None, help="seconds into the video to start%(default).0s")
+    an.add_argument("--end", type=_positive(float), default=None, help="seconds into the video to stop%(default).0s")
+    an.add_argument("--focal", type=_positive(float), default=None, help="focal length in pixels (default: estimated)%(default).0s")
+    an.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
+                    help="seconds of neutral face for the calibration (default: the least expressive second of the first two)%(default).0s")
+    an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
+    an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache (tracks, solves, "
+                    "clones; the landmark embedding is kept as every command keeps it)")
+    an.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0, help="MSAA samples under EGL")
+    if exports:
+        an.add_argument("--csv", type=Path, default=None, help="also write the weights as Live Link Face CSV%(default).0s")
+        an.add_argument("--glb", type=Path, default=None,
+                        help="also write the character with its morph targets and the animation as GLB%(default).0s")
+        an.add_argument("--pc2", type=Path, default=None,
+                        help="also write the physics-enriched surface as a PC2 point cache (Blender axes)%(default).0s")
+        an.add_argument("--report", type=Path, default=None, help="the JSON report (default: OUTPUT with .report.json)%(default).0s")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``physrig`` command's parser: one subcommand per command, every default shown."""
     from pipeline._preview import DEFAULT_EXPRESSIONS
@@ -224,45 +267,30 @@ def build_parser() -> argparse.ArgumentParser:
                                     "beside the MP4.")
     an.add_argument("video", type=Path, help="the performance: a video file or a folder of images")
     an.add_argument("-o", "--output", type=Path, default=Path("out/animate.mp4"), help="the MP4 to write")
-    an.add_argument("--character", default=None, metavar="MESH|RIG",
-                    help="the character: a mesh (.obj/.glb, cloned), a rig with the 52 shapes, or 'canonical-face' "
-                         "(MediaPipe's canonical face) (default: the built-in head)%(default).0s")
-    an.add_argument("--beta", type=_beta, default=1.0, metavar="B|MAP",
-                    help="weight of the simulation against the blendshape subspace: a number >= 0, or a per-vertex map "
-                         "(.json regions or .npy)")
-    an.add_argument("--frequency", type=_positive(float), default=8.0,
-                    help="the soft tissue's natural frequency, Hz: the stiffness that makes the face ring at it after "
-                         "a head motion (on the character's own mesh)")
-    an.add_argument("--damping-ratio", type=_non_negative(float), default=0.5,
-                    help="the tissue's damping ratio (1: critically damped, no ringing)")
-    an.add_argument("--stiffness", type=_positive(float), default=None,
-                    help="spring stiffness k, N/m, instead of --frequency%(default).0s")
-    an.add_argument("--damping", type=_non_negative(float), default=None,
-                    help="spring damping c, N·s/m, instead of --damping-ratio%(default).0s")
-    an.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
-    an.add_argument("--thickness", type=_positive(float), default=None,
-                    help="soft-tissue shell thickness, metres (default: 1 cm, or 5 or 2.5 mm where the mesh cannot take it)%(default).0s")
-    an.add_argument("--no-physics", action="store_true", help="the blendshape animation alone, no spring mesh")
-    an.add_argument("--layout", choices=("side-by-side", "render"), default="side-by-side",
-                    help="the input with its landmarks beside the render, or the render alone")
-    an.add_argument("--csv", type=Path, default=None, help="also write the weights as Live Link Face CSV%(default).0s")
-    an.add_argument("--csv-fps", type=_csv_fps, default=60.0, metavar="FPS|source", help=_CSV_FPS_HELP)
-    an.add_argument("--glb", type=Path, default=None,
-                    help="also write the character with its morph targets and the animation as GLB%(default).0s")
-    an.add_argument("--pc2", type=Path, default=None,
-                    help="also write the physics-enriched surface as a PC2 point cache (Blender axes)%(default).0s")
-    an.add_argument("--report", type=Path, default=None, help="the JSON report (default: OUTPUT with .report.json)%(default).0s")
-    an.add_argument("--start", type=_non_negative(float), default=None, help="seconds into the video to start%(default).0s")
-    an.add_argument("--end", type=_positive(float), default=None, help="seconds into the video to stop%(default).0s")
-    an.add_argument("--focal", type=_positive(float), default=None, help="focal length in pixels (default: estimated)%(default).0s")
-    an.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
-                    help="seconds of neutral face for the calibration (default: the least expressive second of the first two)%(default).0s")
-    an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
-    an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache (tracks, solves, "
-                    "clones; the landmark embedding is kept as every command keeps it)")
-    an.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0, help="MSAA samples under EGL")
+    _animate_options(an)
     an.add_argument("--sequential", action="store_true",
                     help="run the stages one after another in one thread (the benchmark's baseline; slower)")
+
+    b = sub.add_parser("batch", formatter_class=fmt, help="many takes at once: physrig animate for each, in parallel",
+                       description="Run physrig animate on every take of the inputs, each into OUTDIR/<take>/ (its MP4, "
+                                   "Live Link CSV, GLB, PC2, report and a thumbnail), and write OUTDIR/summary.csv, "
+                                   "summary.json and index.html. Inputs are videos, folders of videos (or of images: "
+                                   "one take), or manifests: a CSV with a header or a JSON list, a take a row, with "
+                                   "the columns take, video (required), character, beta, physics (a JSON file of "
+                                   "frequency, damping_ratio, stiffness, damping, density, thickness, beta, physics), "
+                                   "start and end; paths relative to the manifest. Takes run on a local pool of "
+                                   "processes, or with --ray on a Ray cluster (inputs and OUTDIR on storage every node "
+                                   "sees). A take whose outputs are complete and whose inputs and options are "
+                                   "unchanged is skipped; a failing take is recorded and the rest go on; the exit "
+                                   "status is 1 when any take failed. The options below apply to every take.")
+    b.add_argument("inputs", nargs="+", type=Path, help="videos, folders of videos, or manifests (.csv, .json)")
+    b.add_argument("-o", "--output", type=Path, default=Path("out/batch"), help="the folder of the takes and the summary")
+    b.add_argument("--workers", type=_positive(int), default=None,
+                   help="takes at a time on this machine (default: one per two cores, as a take's stages fill two)%(default).0s")
+    b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the takes as Ray tasks: on a Ray instance started here, or on the cluster at ADDRESS "
+                        "(ray://host:10001 or host:6379); needs pip install 'physrig[ray]'%(default).0s")
+    _animate_options(b, exports=False)
 
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The shaking belly of Dinghuang Ji's Physical based Rigging: a closed mesh (the built-in belly when none is given) "

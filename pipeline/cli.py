@@ -7,6 +7,7 @@ import platform
 import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -93,13 +94,8 @@ def _cmd_animate(args) -> int:
     from pipeline._animate import AnimateConfig, run_animate
     from pipeline._progress import StageProgress
 
-    config = AnimateConfig(
-        video=args.video, output=args.output, character=args.character, beta=args.beta, stiffness=args.stiffness,
-        damping=args.damping, frequency=args.frequency, damping_ratio=args.damping_ratio, density=args.density, thickness=args.thickness, physics=not args.no_physics,
-        layout=args.layout, csv=args.csv, csv_fps=args.csv_fps, glb=args.glb, pc2=args.pc2, report=args.report, start=args.start,
-        end=args.end, focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration,
-        cache=not args.no_cache, samples=args.samples,
-    )
+    config = AnimateConfig(video=args.video, output=args.output, csv=args.csv, glb=args.glb, pc2=args.pc2,
+                           report=args.report, **_animate_options(args))
     report = run_animate(config, StageProgress(), sequential=args.sequential, started=_STARTED)
     slowest = max(report["stages"].items(), key=lambda kv: kv[1]["ms_per_frame"])
     print(f"wrote {config.output} ({report['frames']} frames, {report['duration_s']:.2f} s) in {report['wall_s']:.1f} s: "
@@ -112,6 +108,37 @@ def _cmd_animate(args) -> int:
         n = sum(b - a + 1 for a, b in report["no_face_frames"])
         print(f"physrig animate: warning: no face in {n} of {report['frames']} frames (see the report)", file=sys.stderr)
     return 0
+
+
+def _animate_options(args) -> dict:
+    """``physrig animate``'s shared options from the parsed flags, as AnimateConfig's fields."""
+    return dict(character=args.character, beta=args.beta, stiffness=args.stiffness, damping=args.damping,
+                frequency=args.frequency, damping_ratio=args.damping_ratio, density=args.density,
+                thickness=args.thickness, physics=not args.no_physics, layout=args.layout, csv_fps=args.csv_fps,
+                start=args.start, end=args.end, focal=args.focal, neutral=args.neutral,
+                calibrate=not args.no_calibration, cache=not args.no_cache, samples=args.samples)
+
+
+def _cmd_batch(args) -> int:
+    from pipeline._animate import AnimateConfig
+    from pipeline._batch import BatchConfig, collect_takes
+    from pipeline._batch_pool import BatchProgress, run_batch
+
+    options = _animate_options(args)
+    AnimateConfig(video=Path("."), **options)  # the options' ranges, checked before any take starts
+    config = BatchConfig(tuple(args.inputs), args.output, options, args.workers, args.ray)
+    progress = BatchProgress(len(collect_takes(config.inputs, options)))
+    try:
+        rows = run_batch(config, progress)
+    finally:
+        progress.stop()
+    for row in rows:
+        detail = row["error"] if row["status"] == "failed" else (
+            f"{row['frames']} frames, real-time factor {row['realtime_factor']}" if row["frames"] != "" else "")
+        print(f"{row['take']}: {row['status']}" + (f" ({detail})" if detail else ""))
+    failed = sum(r["status"] == "failed" for r in rows)
+    print(f"wrote {config.output}/summary.csv, summary.json and index.html: {len(rows)} takes, {failed} failed")
+    return 1 if failed else 0
 
 
 def _cmd_jiggle(args) -> int:
@@ -176,7 +203,7 @@ def _cmd_preview(args) -> int:
 
 _COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track, "embed": _cmd_embed,
              "solve": _cmd_solve, "synth": _cmd_synth,
-             "clone": _cmd_clone, "animate": _cmd_animate, "jiggle": _cmd_jiggle}
+             "clone": _cmd_clone, "animate": _cmd_animate, "batch": _cmd_batch, "jiggle": _cmd_jiggle}
 
 
 def main(argv: list[str] | None = None) -> int:
