@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from physrig import InputNotFoundError, PhysrigError, UsageError, __version__
+from physrig.files import DATA_ERRORS, read_json
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm")
 #: A manifest row's columns (``video`` required; paths relative to the manifest).
@@ -92,9 +93,9 @@ def _manifest_rows(path: Path) -> list[dict]:
             with open(path, newline="") as fh:
                 rows = [{k.strip(): (v or "").strip() for k, v in row.items() if k} for row in csv.DictReader(fh)]
         else:
-            data = json.loads(path.read_text())
+            data = read_json(path, UsageError, "manifest", "a list of takes (see physrig batch --help)")
             rows = data["takes"] if isinstance(data, dict) else data
-    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+    except (OSError, *DATA_ERRORS) as exc:
         raise UsageError(f"cannot read the manifest {path}: {exc}; see physrig batch --help for its columns") from None
     if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
         raise UsageError(f"the manifest {path} must be a list of takes (objects with a \"video\")")
@@ -107,13 +108,15 @@ def _manifest_rows(path: Path) -> list[dict]:
 
 
 def _physics_options(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise UsageError(f"cannot read the physics file {path}: {exc}") from None
+    data = read_json(path, UsageError, "physics file", f"an object setting some of {', '.join(PHYSICS_KEYS)}")
     unknown = sorted(set(data) - set(PHYSICS_KEYS)) if isinstance(data, dict) else ["(not an object)"]
     if unknown:
         raise UsageError(f"the physics file {path} sets {unknown[0]!r}; it may set {', '.join(PHYSICS_KEYS)}")
+    for key, value in data.items():
+        wanted = bool if key == "physics" else (int, float, str) if key == "beta" else (int, float)
+        if not isinstance(value, wanted) or (wanted != bool and isinstance(value, bool)):
+            raise UsageError(f"the physics file {path} sets {key} to {value!r}; expected "
+                             + ("true or false" if key == "physics" else "a number"))
     return dict(data)
 
 
@@ -181,7 +184,7 @@ def finished_row(take: TakeSpec, outdir: Path, key: str) -> dict | None:
         done = json.loads((folder / "take.json").read_text())
     except (OSError, ValueError):
         return None
-    if done.get("key") != key or not all((folder / f.format(take=take.name)).is_file() for f in OUTPUTS.values()):
+    if not isinstance(done, dict) or not isinstance(done.get("row"), dict) or done.get("key") != key or not all((folder / f.format(take=take.name)).is_file() for f in OUTPUTS.values()):
         return None
     return dict(done["row"], status="skipped")
 

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import CorrespondenceError, MeshFormatError, NoFaceError
+from physrig import CorrespondenceError, InputNotFoundError, MeshFormatError, NoFaceError
+from physrig.files import interpret, read_json
 
 AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
@@ -127,8 +128,9 @@ def _point(entry, rig, side: str, index: int, transform) -> np.ndarray:
             raise CorrespondenceError(f"pair {index}: {side} vertex {entry} is on no triangle (degenerate geometry)")
         return rig.neutral[entry]
     point = np.asarray(entry, dtype=np.float64)
-    if point.shape != (3,) or not np.isfinite(point).all():
-        raise CorrespondenceError(f"pair {index}: {side} must be a vertex index or [x, y, z], found {entry!r}")
+    if point.shape != (3,) or not (np.abs(point) < 1e6).all():
+        raise CorrespondenceError(f"pair {index}: {side} must be a vertex index or [x, y, z] (finite, under "
+                                  f"10^6), found {entry!r}")
     return transform(point)
 
 
@@ -142,24 +144,26 @@ def read_correspondences(path: Path, source, target, scale: float = 1.0, up: str
     -------
     source_points, target_points : ndarray, float64, (m, 3)
     """
+    form = '{"pairs": [{"source": vertex or [x, y, z], "target": vertex or [x, y, z]}, ...]}'
     try:
-        pairs = json.loads(Path(path).read_text())["pairs"]
+        data = read_json(path, CorrespondenceError, "correspondence file", form)
+    except InputNotFoundError:
+        raise CorrespondenceError(f"correspondence file not found: {path}") from None
+
+    def read():
+        pairs = data["pairs"]
         if not isinstance(pairs, list):
             raise TypeError("'pairs' is not a list")
-    except FileNotFoundError:
-        raise CorrespondenceError(f"correspondence file not found: {path}") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise CorrespondenceError(
-            f"cannot read correspondences {path}: {exc}; expected "
-            '{"pairs": [{"source": vertex or [x, y, z], "target": vertex or [x, y, z]}, ...]}'
-        ) from None
-    R = axis_rotation(up, forward)
-    S, T = [], []
-    for i, pair in enumerate(pairs):
-        if not isinstance(pair, dict) or "source" not in pair or "target" not in pair:
-            raise CorrespondenceError(f"{path}: pair {i} needs a 'source' and a 'target'")
-        S.append(_point(pair["source"], source, "source", i, lambda p: p))
-        T.append(_point(pair["target"], target, "target", i, lambda p: R @ p * scale))
+        R = axis_rotation(up, forward)
+        S, T = [], []
+        for i, pair in enumerate(pairs):
+            if not isinstance(pair, dict) or "source" not in pair or "target" not in pair:
+                raise CorrespondenceError(f"{path}: pair {i} needs a 'source' and a 'target'")
+            S.append(_point(pair["source"], source, "source", i, lambda p: p))
+            T.append(_point(pair["target"], target, "target", i, lambda p: R @ p * scale))
+        return S, T
+
+    S, T = interpret(CorrespondenceError, f"cannot read correspondences {path}", form, read)
     return np.asarray(S).reshape(-1, 3), np.asarray(T).reshape(-1, 3)
 
 

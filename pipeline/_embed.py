@@ -9,13 +9,15 @@ their median, and each combined point is snapped to the closest point of the sur
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from physrig import NoFaceError, RigFormatError
+from physrig import NoFaceError, PhysrigError, RigFormatError
+from physrig.files import interpret, read_json
 from pipeline._poses import view_pose
 
 #: (yaw, pitch) of the views, degrees: near-frontal, where the landmark model is sharpest.
@@ -184,8 +186,12 @@ def cached_embedding(rig, directory: Path):
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # damaged: built again below
     embedding = build_embedding(rig)[0]
-    with atomic_output(path, "embedding cache") as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **embedding.arrays())
+    try:
+        with atomic_output(path, "embedding cache") as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **embedding.arrays())
+    except (OSError, PhysrigError) as exc:  # a cache: the run goes on without keeping it
+        warnings.warn(f"the landmark embedding could not be kept in {directory} ({exc}); it is built again next time",
+                      stacklevel=2)
     return embedding
 
 
@@ -193,22 +199,32 @@ def apply_overrides(embedding, rig, path: Path):
     """Entries of a JSON file ``{"landmarks": {"id": {"vertex": v} | {"triangle": t, "bary": [..]}}}``
     replace the automatic ones (each then follows its surface point: what the tracker was
     measured to do holds for the automatic point only)."""
-    try:
-        spec = json.loads(Path(path).read_text())["landmarks"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise RigFormatError(f"cannot read landmark overrides {path}: {exc}; expected {{\"landmarks\": {{...}}}}") from None
+    form = '{"landmarks": {"id": {"vertex": v} or {"triangle": t, "bary": [a, b, c]}, ...}}'
+    data = read_json(path, RigFormatError, "landmark overrides", form)
     tri, bary, mask = embedding.triangle.copy(), embedding.bary.copy(), embedding.mask.copy()
-    for key, entry in spec.items():
-        i = int(key)
-        if not 0 <= i < len(tri):
-            raise RigFormatError(f"{path}: landmark {i} out of range [0, {len(tri)})")
-        if "vertex" in entry:
-            v = int(entry["vertex"])
-            t = int(np.flatnonzero((rig.faces == v).any(axis=1))[0])
-            tri[i], bary[i] = t, (rig.faces[t] == v).astype(float)
-        else:
-            tri[i], bary[i] = int(entry["triangle"]), np.asarray(entry["bary"], dtype=float)
-        mask[i] = True
+
+    def read():
+        spec = data["landmarks"]
+        for key, entry in spec.items():
+            i = int(key)
+            if not 0 <= i < len(tri):
+                raise RigFormatError(f"{path}: landmark {i} out of range [0, {len(tri)})")
+            if "vertex" in entry:
+                v = int(entry["vertex"])
+                on = np.flatnonzero((rig.faces == v).any(axis=1))
+                if not len(on):
+                    raise RigFormatError(f"{path}: landmark {i}'s vertex {v} is on no triangle of the rig")
+                tri[i], bary[i] = int(on[0]), (rig.faces[on[0]] == v).astype(float)
+            else:
+                t, b = int(entry["triangle"]), np.asarray(entry["bary"], dtype=float)
+                if not 0 <= t < len(rig.faces) or b.shape != (3,) or not np.isfinite(b).all():
+                    raise RigFormatError(f"{path}: landmark {i} needs a triangle in [0, {len(rig.faces)}) and 3 "
+                                         "finite barycentric coordinates")
+                tri[i], bary[i] = t, b
+            mask[i] = True
+        return spec
+
+    spec = interpret(RigFormatError, f"cannot read landmark overrides {path}", form, read)
     placed = [int(k) for k in spec]
     return replace(embedding, triangle=tri, bary=bary, mask=mask).follow_surface(placed, rig)
 

@@ -3,14 +3,14 @@ body whose boundary is shaken."""
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from physrig import InputNotFoundError, RigFormatError
+from physrig import RigFormatError
+from physrig.files import read_json
 from pipeline._poses import view_pose
 from pipeline._progress import progress_bar
 
@@ -82,17 +82,16 @@ def load_surface(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def read_boundary(path: Path, n_surface: int, n_nodes: int) -> np.ndarray:
     """Boundary node mask from a JSON file (see :class:`JiggleConfig`)."""
-    if not path.is_file():
-        raise InputNotFoundError(f"boundary file not found: {path}")
-    try:
-        spec = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise RigFormatError(f"cannot read boundary file {path}: {exc}") from None
+    form = '{"vertices": [...]} or {"nodes": [...]} (lists of integer indices)'
+    spec = read_json(path, RigFormatError, "boundary file", form)
     mask = np.zeros(n_nodes, dtype=bool)
     if not isinstance(spec, dict) or not ({"vertices", "nodes"} & set(spec)):
-        raise RigFormatError(f"boundary file {path}: expected {{\"vertices\": [...]}} or {{\"nodes\": [...]}}")
+        raise RigFormatError(f"boundary file {path}: expected {form}")
     for key, limit in (("vertices", n_surface), ("nodes", n_nodes)):
-        ids = np.asarray(spec.get(key, []), dtype=np.int64).ravel()
+        given = spec.get(key, [])
+        if not isinstance(given, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in given):
+            raise RigFormatError(f"boundary file {path}: {key!r} must be a list of integer indices")
+        ids = np.asarray(given, dtype=np.int64).ravel() if all(abs(v) < 2 ** 62 for v in given) else np.array([-1])
         if len(ids) and (ids.min() < 0 or ids.max() >= limit):
             raise RigFormatError(
                 f"boundary file {path}: {key} must lie in [0, {limit}), found [{ids.min()}, {ids.max()}]"

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import InputNotFoundError, RigFormatError
+from physrig.files import read_npz, require
 from physrig.io import atomic_output, check_writable
 from rig._gltf import read_glb, write_glb
 from rig._npz import read_npz_rig, write_npz_rig
@@ -100,7 +101,27 @@ def save_performance(path: str | Path, perf: Performance) -> None:
 
 
 def load_performance(path: str | Path) -> Performance:
-    """Read a file written by :func:`save_performance`."""
-    with np.load(path, allow_pickle=False) as z:
-        return Performance(z["weights"], [str(n) for n in z["names"]], z["pose"], z["K"], z["residual"],
-                           z["timestamps"], z["offsets"], z["gaze"] if "gaze" in z.files else None)
+    """Read a file written by :func:`save_performance`, its arrays checked against each other.
+
+    Raises
+    ------
+    InputNotFoundError, RigFormatError
+    """
+    hint = "run `physrig solve` again"
+    z = read_npz(path, RigFormatError, "performance file", hint)
+    where = f"cannot read performance file {path}"
+    weights = require(z, "weights", RigFormatError, where, "f", 2)
+    names = require(z, "names", RigFormatError, where, "U", 1)
+    pose = require(z, "pose", RigFormatError, where, "f", 3)
+    K = require(z, "K", RigFormatError, where, "f", 2, finite=True)
+    residual = require(z, "residual", RigFormatError, where, "f", 1)
+    times = require(z, "timestamps", RigFormatError, where, "f", 1, finite=True)
+    offsets = require(z, "offsets", RigFormatError, where, "f", 2, finite=True)
+    gaze = require(z, "gaze", RigFormatError, where, "f", 3) if "gaze" in z else None
+    T = len(times)
+    if weights.shape != (T, len(names)) or pose.shape != (T, 4, 4) or residual.shape != (T,) or K.shape != (3, 3) \
+            or (gaze is not None and len(gaze) != T) or (T > 1 and (np.diff(times) <= 0).any()) \
+            or np.isinf(weights).any() or np.isinf(pose).any():
+        raise RigFormatError(f"{where}: its arrays disagree or hold infinities (weights {weights.shape}, {len(names)} "
+                             f"names, pose {pose.shape}, {T} increasing timestamps expected); {hint}")
+    return Performance(weights, [str(n) for n in names], pose, K, residual, times, offsets, gaze)

@@ -17,9 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import InputNotFoundError, MeshFormatError, UsageError
+from physrig import InputNotFoundError, MeshFormatError, PhysrigError, UsageError
+from physrig.files import DATA_ERRORS
 from physrig.io import atomic_output
+from rig._gltf_check import check_gltf
 from rig._mesh import vertex_normals
+from rig._obj import MAX_BYTES
 from rig._rig import LandmarkEmbedding, Rig, part_material
 
 _GLB_MAGIC = 0x46546C67
@@ -263,7 +266,7 @@ def _parse_glb(data: bytes, source: str) -> tuple[dict, bytes]:
         if ctype == _CHUNK_JSON:
             try:
                 gltf = json.loads(chunk.decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            except (UnicodeDecodeError, RecursionError, json.JSONDecodeError) as exc:
                 raise MeshFormatError(f"{source}: the GLB's JSON chunk is invalid ({exc})") from None
         elif ctype == _CHUNK_BIN and not binary:
             binary = chunk
@@ -306,6 +309,8 @@ def _read_accessor(gltf: dict, binary: bytes, index: int, source: str) -> np.nda
             out = out.copy()
             out[ids] = vals
         return out
+    except MeshFormatError:
+        raise
     except (KeyError, IndexError, TypeError, ValueError) as exc:
         raise MeshFormatError(f"{source}: accessor {index} is malformed ({type(exc).__name__}: {exc})") from None
 
@@ -325,7 +330,21 @@ def read_glb(path: str | Path) -> Rig:
     if not path.is_file():
         raise InputNotFoundError(f"GLB file not found: {path}")
     source = str(path)
+    if path.stat().st_size > MAX_BYTES:
+        raise MeshFormatError(f"{path} is {path.stat().st_size >> 20} MB, more than the {MAX_BYTES >> 20} MB physrig "
+                              "reads as a mesh; decimate it first")
     gltf, binary = _parse_glb(path.read_bytes(), source)
+    check_gltf(gltf, binary, source)
+    try:
+        with np.errstate(all="ignore"):  # damaged numbers become NaN or out-of-range indices, which Rig refuses
+            return _rig_of_glb(gltf, binary, source)
+    except PhysrigError:
+        raise
+    except DATA_ERRORS as exc:
+        raise MeshFormatError(f"{source}: malformed ({type(exc).__name__}: {exc}); re-export the model") from None
+
+
+def _rig_of_glb(gltf: dict, binary: bytes, source: str) -> Rig:
     meshes = gltf.get("meshes") or []
     if not meshes:
         raise MeshFormatError(f"{source}: the GLB holds no mesh")
@@ -363,7 +382,8 @@ def read_glb(path: str | Path) -> Rig:
                 )
             D[t] = d
         if _VERTEX_ID in prim["attributes"]:
-            ids = np.rint(_read_accessor(gltf, binary, prim["attributes"][_VERTEX_ID], source)[:, 0]).astype(np.int64)
+            raw = _read_accessor(gltf, binary, prim["attributes"][_VERTEX_ID], source)[:, 0].astype(np.float64)
+            ids = np.rint(raw).astype(np.int64) if np.isfinite(raw).all() and np.abs(raw).max(initial=0) < 2 ** 31 else None
         else:
             ids = None
         part = (prim.get("extras") or {}).get("part")
@@ -388,7 +408,7 @@ def read_glb(path: str | Path) -> Rig:
     if all(i is not None for i in ids_all):
         ids = np.concatenate(ids_all)
         n = int(ids.max()) + 1 if len(ids) else 0
-        if ids.min(initial=0) >= 0 and np.array_equal(np.unique(ids), np.arange(n)):
+        if ids.min(initial=0) >= 0 and n <= len(ids) and np.array_equal(np.unique(ids), np.arange(n)):
             # Rig order restored; a vertex two parts share was written once per part.
             order = np.empty(n, dtype=np.int64)
             order[ids] = np.arange(len(ids))  # a file position of each rig vertex

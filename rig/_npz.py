@@ -3,12 +3,12 @@ embedding included, readable with ``allow_pickle=False``."""
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from physrig import RigFormatError
+from physrig import PhysrigError, RigFormatError
+from physrig.files import read_npz, require
 from physrig.io import atomic_output
 from rig._rig import LandmarkEmbedding, Rig
 
@@ -41,21 +41,24 @@ def read_npz_rig(path: str | Path) -> Rig:
     RigFormatError
         If the file is not a physrig rig, is of another format version, or is damaged.
     """
+    hint = "rebuild it (the default: `physrig assets --force`) or export it again"
+    z = read_npz(path, RigFormatError, "rig file", hint)
+    where = f"cannot read rig file {path}"
+    version = require(z, "format_version", RigFormatError, where, "iu", 0)
+    if int(version) != RIG_FORMAT_VERSION:
+        raise RigFormatError(f"{path}: rig format version {int(version)}, this physrig reads {RIG_FORMAT_VERSION}")
+    arrays = {"neutral": ("f", 2), "deltas": ("f", 3), "names": ("U", 1), "faces": ("iu", 2), "face_part": ("iu", 1),
+              "part_names": ("U", 1), "landmark_triangle": ("iu", 1), "landmark_bary": ("f", 2),
+              "landmark_mask": ("b", 1), "landmark_contour": ("b", 1), "landmark_view_yaw": ("f", 1),
+              "landmark_view_pitch": ("f", 1), "landmark_view_offsets": ("f", 4), "landmark_motion": ("f", 3)}
+    for key, (kinds, ndim) in arrays.items():
+        if key in z or not key.startswith("landmark_") or (key in ("landmark_bary", "landmark_mask") and "landmark_triangle" in z):
+            require(z, key, RigFormatError, where, kinds, ndim, finite=True)
+    if not z["part_names"].size:
+        raise RigFormatError(f"{where}: it names no parts; {hint}")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            version = int(z["format_version"])
-            if version != RIG_FORMAT_VERSION:
-                raise RigFormatError(f"{path}: rig format version {version}, this physrig reads {RIG_FORMAT_VERSION}")
-            try:
-                embedding = LandmarkEmbedding.from_arrays(z)
-            except RigFormatError as exc:  # said with the file's name, like any other damage
-                raise ValueError(str(exc)) from None
-            return Rig(neutral=z["neutral"], deltas=z["deltas"], names=list(z["names"]), faces=z["faces"],
-                       face_part=z["face_part"], part_names=list(z["part_names"]), embedding=embedding)
-    except RigFormatError:
-        raise
-    except (zipfile.BadZipFile, ValueError, KeyError, OSError, EOFError) as exc:
-        raise RigFormatError(
-            f"cannot read rig file {path}: not a physrig rig (.npz) or damaged ({type(exc).__name__}: {exc}); "
-            "rebuild it (the default: `physrig assets --force`) or export it again"
-        ) from None
+        embedding = LandmarkEmbedding.from_arrays(z)
+        return Rig(neutral=z["neutral"], deltas=z["deltas"], names=list(z["names"]), faces=z["faces"],
+                   face_part=z["face_part"], part_names=list(z["part_names"]), embedding=embedding)
+    except PhysrigError as exc:  # said with the file's name, like any other damage
+        raise RigFormatError(f"cannot read rig file {path}: {exc}; {hint}") from None

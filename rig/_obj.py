@@ -10,6 +10,9 @@ import numpy as np
 from physrig import InputNotFoundError, MeshFormatError
 from rig._mesh import Mesh, check_mesh, triangulate
 
+#: The largest mesh file read (a few million triangles; the soft body takes far fewer).
+MAX_BYTES = 1 << 30
+
 
 @dataclass(frozen=True)
 class ObjData:
@@ -63,6 +66,8 @@ def parse_obj(text: str, source: str = "OBJ") -> ObjData:
                 idx = [int(p.split("/")[0]) for p in parts[1:]]
                 if len(idx) < 3:
                     raise ValueError("a face needs at least three corners")
+                if any(i == 0 or abs(i) >= 2 ** 31 for i in idx):
+                    raise ValueError("a vertex index is 0 or out of range")
                 n = len(verts)
                 polys.append([i - 1 if i > 0 else n + i for i in idx])
                 poly_group.append(current)
@@ -91,6 +96,9 @@ def read_obj(path: str | Path) -> ObjData:
     path = Path(path)
     if not path.is_file():
         raise InputNotFoundError(f"mesh file not found: {path}")
+    if path.stat().st_size > MAX_BYTES:
+        raise MeshFormatError(f"{path} is {path.stat().st_size >> 20} MB, more than the {MAX_BYTES >> 20} MB physrig "
+                              "reads as a mesh; decimate it first")
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:

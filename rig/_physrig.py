@@ -11,12 +11,12 @@ number or a per-vertex map. ``beta = 0`` keeps only what the subspace can expres
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from physrig import RigFormatError
+from physrig.files import DATA_ERRORS, check_input, interpret, read_json
 from rig._fit import bounded_qp
 from rig._rig import Rig
 
@@ -38,16 +38,13 @@ def beta_map(rig: Rig, spec: float | str | Path | np.ndarray) -> np.ndarray:
         beta = np.asarray(spec, dtype=np.float64)
     else:
         path = Path(spec)
-        try:
-            if path.suffix.lower() == ".npy":
-                beta = np.load(path, allow_pickle=False).astype(np.float64)
-            else:
-                beta = _beta_regions(rig, json.loads(path.read_text()))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise RigFormatError(
-                f"cannot read the beta map {path}: {exc}; expected a .npy array of {n} values or JSON "
-                '{"default": 1.0, "regions": [{"part": "skin", "beta": 2.0}, {"centre": [x, y, z], "radius": r, "beta": 4.0}]}'
-            ) from None
+        form = ('{"default": 1.0, "regions": [{"part": "skin", "beta": 2.0}, {"centre": [x, y, z], "radius": r, '
+                '"beta": 4.0}]}')
+        if path.suffix.lower() == ".npy":
+            beta = _read_npy(path, n)
+        else:
+            spec = read_json(path, RigFormatError, "beta map", form)
+            beta = interpret(RigFormatError, f"cannot read the beta map {path}", form, lambda: _beta_regions(rig, spec))
     if beta.shape != (n,):
         raise RigFormatError(f"the beta map has {beta.size} values, the rig {n} vertices")
     if not np.isfinite(beta).all() or (beta < 0).any():
@@ -55,19 +52,53 @@ def beta_map(rig: Rig, spec: float | str | Path | np.ndarray) -> np.ndarray:
     return beta
 
 
+def _read_npy(path: Path, n: int) -> np.ndarray:
+    """A ``.npy`` β map of ``n`` numbers, its header checked before its data is read."""
+    what = f"the beta map {path}"
+    check_input(path, "beta map")
+    try:
+        with open(path, "rb") as fh:
+            version = np.lib.format.read_magic(fh)
+            header = (np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0)
+            shape, fortran, dtype = header(fh)
+            if dtype.kind not in "biuf" or shape != (n,):
+                raise RigFormatError(f"{what} holds {dtype} of shape {shape}; expected {n} numbers, one a vertex")
+            return np.fromfile(fh, dtype=dtype, count=n).astype(np.float64)
+    except (OSError, *DATA_ERRORS) as exc:
+        raise RigFormatError(f"cannot read {what}: not a .npy array or damaged ({exc}); save it with numpy.save") from None
+
+
 def _beta_regions(rig: Rig, spec: dict) -> np.ndarray:
-    beta = np.full(rig.n_vertices, float(spec.get("default", 1.0)))
-    for region in spec.get("regions", []):
-        value = float(region["beta"])
+    if not isinstance(spec, dict):
+        raise TypeError(f"the map is a JSON {type(spec).__name__}, not an object")
+    beta = np.full(rig.n_vertices, _number(spec.get("default", 1.0), "default"))
+    regions = spec.get("regions", [])
+    if not isinstance(regions, list):
+        raise TypeError("'regions' is not a list")
+    for i, region in enumerate(regions):
+        if not isinstance(region, dict) or "beta" not in region:
+            raise TypeError(f"region {i} is not an object with a 'beta'")
+        value = _number(region["beta"], f"region {i}'s beta")
         if "part" in region:
             if region["part"] not in rig.part_names:
-                raise KeyError(f"no part {region['part']!r} (the rig has {', '.join(rig.part_names)})")
+                raise RigFormatError(f"the beta map's region {i} names part {region['part']!r}; the rig has "
+                                     f"{', '.join(rig.part_names)}")
             beta[rig.vertices_of_part(region["part"])] = value
         else:
+            if "centre" not in region or "radius" not in region:
+                raise TypeError(f"region {i} needs a 'part', or a 'centre' [x, y, z] and a 'radius'")
             centre = np.asarray(region["centre"], dtype=np.float64)
-            inside = np.linalg.norm(rig.neutral - centre, axis=1) <= float(region["radius"])
+            if centre.shape != (3,) or not (np.abs(centre) < 1e6).all():
+                raise TypeError(f"region {i}'s centre is not [x, y, z] (finite, in metres)")
+            inside = np.linalg.norm(rig.neutral - centre, axis=1) <= _number(region["radius"], f"region {i}'s radius")
             beta[inside] = value
     return beta
+
+
+def _number(value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{what} is {value!r}, not a number")
+    return float(value)
 
 
 class PhysicalRigging:

@@ -253,6 +253,14 @@ class Rig:
             )
         if len(self.names) != len(deltas):
             raise RigFormatError(f"rig has {len(deltas)} blendshapes but {len(self.names)} names")
+        if not np.isfinite(deltas).all():
+            bad = sorted({str(self.names[k]) for k in np.flatnonzero(~np.isfinite(deltas).all(axis=(1, 2)))})
+            raise RigFormatError(f"rig blendshapes {', '.join(bad[:5])} hold NaN or infinite offsets; export the rig again")
+        emb = self.embedding
+        if emb is not None and len(emb.triangle) and (
+                emb.triangle.min() < 0 or emb.triangle.max() >= len(faces) or not np.isfinite(emb.bary).all()):
+            raise RigFormatError(f"the rig's landmark embedding points outside its {len(faces)} triangles or is not "
+                                 "finite; embed it again (physrig embed)")
         face_part = (
             np.zeros(len(faces), dtype=np.int64)
             if self.face_part is None

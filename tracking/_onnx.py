@@ -32,4 +32,8 @@ def session(path: Path, threads: int | None = None, spin: bool = True) -> ort.In
     opts.log_severity_level = 3
     if not spin:
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime's own error types (InvalidProtobuf, Fail, ...) share no base
+        raise AssetError(f"the cached model {path} is damaged ({type(exc).__name__}); run `physrig assets --force` "
+                         "to rebuild it") from None

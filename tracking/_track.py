@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from physrig import InputNotFoundError, NoFaceError, RigFormatError
+from physrig import NoFaceError, RigFormatError
+from physrig.files import read_npz, require
 from physrig.io import atomic_output
 from tracking._tracker import FaceTracker, FaceTrackerOptions
 from tracking._video import VideoSource
@@ -64,20 +64,57 @@ def save_track(path: str | Path, track: Track) -> None:
 
 
 def load_track(path: str | Path) -> Track:
-    """Read a track file written by :func:`save_track`."""
+    """Read a track file written by :func:`save_track`, checked: its arrays agree on the
+    frame count, the timestamps increase, the frame size is positive, and each frame with
+    a face has landmarks spread over the picture (a track is refused, not fitted, when
+    it is not one).
+
+    Raises
+    ------
+    InputNotFoundError, RigFormatError
+    """
     path = Path(path)
-    if not path.is_file():
-        raise InputNotFoundError(f"track file not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if int(z["format_version"]) != TRACK_FORMAT_VERSION:
-                raise RigFormatError(f"{path}: track format version {int(z['format_version'])}, expected {TRACK_FORMAT_VERSION}")
-            return Track(z["landmarks"], z["raw_landmarks"], z["presence"], z["timestamps"],
-                         tuple(int(v) for v in z["frame_size"]), str(z["source"]))
-    except RigFormatError:
-        raise
-    except (zipfile.BadZipFile, ValueError, KeyError, OSError, EOFError) as exc:
-        raise RigFormatError(f"cannot read track file {path}: not a physrig track or damaged ({exc}); run `physrig track` again") from None
+    hint = "run `physrig track` again"
+    z = read_npz(path, RigFormatError, "track file", hint)
+    where = f"cannot read track file {path}"
+
+    def bad(problem: str) -> RigFormatError:
+        return RigFormatError(f"{where}: {problem}; {hint}")
+
+    version = require(z, "format_version", RigFormatError, where, "iu", 0)
+    if int(version) != TRACK_FORMAT_VERSION:
+        raise bad(f"track format version {int(version)}, expected {TRACK_FORMAT_VERSION}")
+    with np.errstate(over="ignore", invalid="ignore"):  # values beyond float32 become inf, refused below
+        landmarks = require(z, "landmarks", RigFormatError, where, "f", 3).astype(np.float32)
+        raw = require(z, "raw_landmarks", RigFormatError, where, "f", 3).astype(np.float32)
+        presence = require(z, "presence", RigFormatError, where, "f", 1).astype(np.float32)
+    times = require(z, "timestamps", RigFormatError, where, "f", 1, finite=True)
+    size = require(z, "frame_size", RigFormatError, where, "iu", 1)
+    source = require(z, "source", RigFormatError, where, "U", 0)
+    T = len(times)
+    if landmarks.shape[0] != T or landmarks.shape[2:] != (2,) or landmarks.shape[1] == 0 or raw.shape != landmarks.shape \
+            or presence.shape != (T,):
+        raise bad(f"its arrays disagree: {T} timestamps, landmarks {landmarks.shape}, raw landmarks {raw.shape}, "
+                  f"presence {presence.shape} (expected (T, L, 2) and (T,))")
+    if T == 0:
+        raise bad("it holds no frames")
+    if (np.diff(times) <= 0).any():
+        k = int(np.flatnonzero(np.diff(times) <= 0)[0])
+        raise bad(f"its timestamps do not increase (frame {k + 1}: {times[k + 1]:.4f} s after {times[k]:.4f} s)")
+    if size.shape != (2,) or not ((size >= 1) & (size <= 65536)).all():
+        raise bad(f"its frame size is {size.tolist()}, expected [width, height] of 1 to 65536 pixels")
+    if np.isinf(landmarks).any() or np.isinf(raw).any() or not np.isfinite(presence).all():
+        raise bad("it holds infinite values")
+    finite = np.isfinite(landmarks).all(axis=2)
+    rows = np.flatnonzero(finite.any(axis=1))
+    if len(rows):
+        lm, ok = landmarks[rows], finite[rows][..., None]
+        spread = (np.where(ok, lm, -np.inf).max(axis=1) - np.where(ok, lm, np.inf).min(axis=1)).max(axis=1)
+        flat = rows[spread < 1.0]
+        if len(flat):
+            raise bad(f"in {len(flat)} frames (the first: {int(flat[0])}) every landmark lies at one point: "
+                      "not a tracked face")
+    return Track(landmarks, raw, presence, times.astype(np.float64), (int(size[0]), int(size[1])), str(source))
 
 
 def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptions(), allow_empty: bool = False,

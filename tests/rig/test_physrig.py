@@ -77,7 +77,7 @@ def test_per_vertex_beta_from_regions(default_rig, simulated, tmp_path):
 
 @pytest.mark.parametrize("spec, message", [
     ({"default": -1.0}, ">= 0"),
-    ({"regions": [{"part": "hair", "beta": 1}]}, "no part 'hair'"),
+    ({"regions": [{"part": "hair", "beta": 1}]}, "names part 'hair'"),
 ])
 def test_bad_beta_maps(default_rig, tmp_path, spec, message):
     path = tmp_path / "beta.json"
