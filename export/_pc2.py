@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import MeshFormatError, OutputPathError, UsageError, VideoWriteError
-from physrig.io import check_writable
+from physrig.io import check_writable, partial_path
 
 _PC2_HEADER = struct.Struct("<12siiffi")
 
@@ -51,7 +51,7 @@ class Pc2Writer:
         self.path = check_writable(Path(path), "point cache")
         self.points = int(points)
         self.samples = 0
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        self._tmp = partial_path(self.path)
         try:
             self._fh = open(self._tmp, "wb")
         except OSError as exc:

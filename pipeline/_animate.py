@@ -156,6 +156,7 @@ class AnimateRun:
     def _prepare(self, child) -> None:
         """Probe the video, load the rigs and the physics, start the picture end (``child``,
         None when sequential) and find what the cache holds."""
+        from physrig.io import partial_path
         from physrig.paths import cache_home, face_models_fingerprint
         from pipeline._assets import default_rig_path
         from pipeline._cache import StageCache, cache_key, hash_file
@@ -187,7 +188,8 @@ class AnimateRun:
         render_w, render_h = even_size(int(round(out_h * 4 / 3)), out_h)
         out_w = render_w + (left_w if c.layout == "side-by-side" else 0)
         self.panel = (left_w, out_h) if c.layout == "side-by-side" else None
-        self.video_target = c.output.with_name(f".{c.output.name}.video.mp4") if self.audio else c.output
+        # With audio, the picture goes to a temporary file first (its audio is muxed in at the end).
+        self.video_target = partial_path(c.output, "video") if self.audio else c.output
         self.start = c.start or 0.0
         ch = self.character
         self.spec = PresentSpec(ch.neutral, ch.faces, ch.face_part, list(ch.part_names),

@@ -24,7 +24,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Callable
 
-from physrig import AssetError
+from physrig import AssetError, UsageError
 from physrig.paths import cache_home
 
 MANIFEST = "manifest.json"
@@ -191,6 +191,8 @@ def ensure_assets(home: Path | None = None, force: bool = False, wheelhouse: Pat
         Receives a line for each asset built or found.
     """
     home = home or cache_home()
+    if wheelhouse is not None and not Path(wheelhouse).is_dir():
+        raise UsageError(f"--wheels {wheelhouse} is not a folder; give the folder that holds the wheels")
     table = sources()
     paths = {}
     for name, build in _BUILDERS.items():

@@ -202,6 +202,15 @@ def run_batch(config: BatchConfig, progress=None) -> list[dict]:
     if not takes:
         raise UsageError("the inputs hold no takes")
     outdir = Path(config.output).resolve()
+    written = [outdir / t.name for t in takes] + [outdir / PARTIAL]  # replaced whole, with what is in them
+    files = [outdir / name for name in ("summary.csv", "summary.json", "index.html")]
+    for take in takes:
+        for path in (take.video, take.physics_file, take.options.get("character"), take.options.get("beta")):
+            if isinstance(path, (str, Path)) and os.path.exists(path):
+                real = Path(os.path.realpath(path))
+                if real in files or any(real == d or d in real.parents for d in written):
+                    raise UsageError(f"the input {path} lies where the batch writes ({outdir}); move it out of the "
+                                     "output folder or choose another -o")
     outdir.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(outdir / PARTIAL, ignore_errors=True)  # left by an interrupted batch: never trusted
     rows: dict[str, dict] = {}

@@ -16,9 +16,13 @@ import json
 import os
 from pathlib import Path
 
+import warnings
+
 import numpy as np
 
-from physrig.io import atomic_output
+from physrig import PhysrigError, RigFormatError
+from physrig.files import read_npz
+from physrig.io import atomic_output, clean_stale_partials, partial_path
 
 
 def hash_file(path: Path) -> str:
@@ -50,6 +54,19 @@ class StageCache:
     def __init__(self, directory: Path | None):
         self.directory = directory
         self.status: dict[str, str] = {}
+        if directory is None:
+            return
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            usable = os.access(directory, os.W_OK | os.X_OK)
+        except OSError:
+            usable = False
+        if not usable:
+            warnings.warn(f"the stage cache {directory} cannot be written (not a folder you can write); "
+                          "running without it", stacklevel=2)
+            self.directory = None
+            return
+        clean_stale_partials(directory)  # what killed runs left, never trusted, removed
 
     def load(self, kind: str, key: str) -> dict | None:
         """The arrays of an entry, or None (missing, damaged, or the cache is off)."""
@@ -61,10 +78,9 @@ class StageCache:
             self.status[kind] = "miss"
             return None
         try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except (OSError, ValueError, EOFError) as exc:
-            self.status[kind] = f"damaged ({type(exc).__name__}), rebuilt"
+            data = read_npz(path, RigFormatError, "cache entry", "it is rebuilt")
+        except PhysrigError:
+            self.status[kind] = "damaged, rebuilt"
             return None
         self.status[kind] = "hit"
         return data
@@ -72,9 +88,12 @@ class StageCache:
     def save(self, kind: str, key: str, **arrays) -> None:
         if self.directory is None:
             return
-        self.directory.mkdir(parents=True, exist_ok=True)
-        with atomic_output(self.directory / f"{kind}-{key}.npz", "cache entry") as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+        try:
+            with atomic_output(self.directory / f"{kind}-{key}.npz", "cache entry") as tmp, open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+        except (OSError, PhysrigError) as exc:  # a cache: the run's own outputs matter, not this
+            warnings.warn(f"the stage cache could not keep the {kind} ({exc}); it is computed again next time",
+                          stacklevel=2)
 
     def landmarks(self, key: str):
         """A cached track's landmarks, to be read a frame at a time: an open file, its frame
@@ -101,7 +120,7 @@ class StageCache:
         if self.directory is None:
             return None
         self.directory.mkdir(parents=True, exist_ok=True)
-        return open(self.directory / f".track-{key}.f32.{os.getpid()}.partial", "wb")
+        return open(partial_path(self.directory / f"track-{key}.f32"), "wb")
 
     def commit_landmarks(self, key: str, fh, frames: int, L: int) -> None:
         fh.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from physrig import __version__
@@ -23,7 +24,7 @@ def _interval(text: str) -> tuple[float, float]:
         a, b = (float(v) for v in text.split(":"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected START:END in seconds such as 0:1.5, found {text!r}") from None
-    if not 0 <= a < b:
+    if not (0 <= a < b and math.isfinite(b)):
         raise argparse.ArgumentTypeError(f"expected 0 <= START < END, found {text!r}")
     return a, b
 
@@ -34,10 +35,26 @@ def _number(kind, test, what):
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected a number, found {text!r}") from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, found {text!r}")
         if not test(value):
             raise argparse.ArgumentTypeError(f"must be {what}, found {text!r}")
         return value
     return parse
+
+
+#: The highest frame rate a rendered clip may ask for (a slow-motion camera's).
+MAX_FPS = 240.0
+#: The longest rendered clip (or step of one), seconds.
+MAX_SECONDS = 600.0
+
+
+def _range(kind, low, high):
+    return _number(kind, lambda v: low <= v <= high, f"{low} to {high}")
+
+
+_rate = _number(float, lambda v: 0 < v <= MAX_FPS, f"above 0 and at most {MAX_FPS:g}")
+_seconds = _number(float, lambda v: 0 < v <= MAX_SECONDS, f"above 0 and at most {MAX_SECONDS:g}")
 
 
 def _beta(text: str) -> float | Path:
@@ -46,7 +63,7 @@ def _beta(text: str) -> float | Path:
         value = float(text)
     except ValueError:
         value = None
-    if value is not None and value >= 0:
+    if value is not None and 0 <= value < math.inf:
         return value
     if Path(text).suffix.lower() in (".json", ".npy"):
         return Path(text)
@@ -65,7 +82,7 @@ def _csv_fps(text: str) -> float | None:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a frame rate such as 60 or 'source', found {text!r}") from None
-    if not 0 < value <= 1000:
+    if not 0 < value <= 1000:  # (NaN fails too)
         raise argparse.ArgumentTypeError(f"a frame rate must be above 0 and at most 1000, found {text!r}")
     return value
 
@@ -161,9 +178,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--expressions", default=",".join(DEFAULT_EXPRESSIONS),
                    help="comma-separated steps; join names with + to play them together")
     v.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
-    v.add_argument("--fps", type=_positive(float), default=30.0, help="frames per second")
-    v.add_argument("--seconds", type=_positive(float), default=1.0, help="seconds per expression step")
-    v.add_argument("--head-turn", type=float, default=10.0, help="head turn amplitude, degrees (0 for none)")
+    v.add_argument("--fps", type=_rate, default=30.0, help="frames per second")
+    v.add_argument("--seconds", type=_seconds, default=1.0, help="seconds per expression step")
+    v.add_argument("--head-turn", type=_range(float, -90.0, 90.0), default=10.0,
+                   help="head turn amplitude, degrees (0 for none)")
     v.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0,
                    help="MSAA samples under EGL (0 = no anti-aliasing, fastest)")
     t = sub.add_parser("track", formatter_class=fmt, help="track face landmarks through a video",
@@ -174,7 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--overlay", type=Path, default=None, metavar="MP4",
                    help="also write the input with the landmarks drawn%(default).0s")
     t.add_argument("--allow-empty", action="store_true", help="write a track even if no face is found")
-    t.add_argument("--face", type=int, default=0, help="which face to follow when several are seen: 0 the largest")
+    t.add_argument("--face", type=_range(int, 0, 9), default=0,
+                   help="which face to follow when several are seen: 0 the largest, 1 the next (up to 9)")
     t.add_argument("--no-smoothing", action="store_true", help="raw landmarks, no One Euro filter")
     t.add_argument("--min-cutoff", type=_positive(float), default=0.05, help="One Euro filter: cutoff at rest, Hz")
     t.add_argument("--filter-beta", type=_non_negative(float), default=30.0,
@@ -204,12 +223,12 @@ def build_parser() -> argparse.ArgumentParser:
                                     "video.mp4 and truth.npz (weights, pose, camera, projected landmarks) to a folder.")
     sy.add_argument("-o", "--output", type=Path, default=Path("out/synth"), help="folder to write")
     sy.add_argument("--rig", type=Path, default=None, help="the performer (default: the built-in head)%(default).0s")
-    sy.add_argument("--seconds", type=_positive(float), default=3.0, help="length")
-    sy.add_argument("--fps", type=_positive(float), default=30.0, help="frames per second")
+    sy.add_argument("--seconds", type=_seconds, default=3.0, help="length")
+    sy.add_argument("--fps", type=_rate, default=30.0, help="frames per second")
     sy.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
-    sy.add_argument("--random-state", dest="seed", metavar="N", type=int, default=0,
+    sy.add_argument("--random-state", dest="seed", metavar="N", type=_range(int, 0, 2 ** 32 - 1), default=0,
                     help="which random performance: each number gives another, the same one every time")
-    sy.add_argument("--seed", dest="seed", type=int, default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # its first name
+    sy.add_argument("--seed", dest="seed", type=_range(int, 0, 2 ** 32 - 1), default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # its first name
     sy.add_argument("--yaw", type=_non_negative(float), default=30.0, help="head turn amplitude, degrees")
     sy.add_argument("--pitch", type=_non_negative(float), default=20.0, help="head nod amplitude, degrees")
     sy.add_argument("--noise", type=_non_negative(float), default=0.0, help="pixel noise (standard deviation, levels)")
@@ -301,18 +320,18 @@ def build_parser() -> argparse.ArgumentParser:
     j.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
     j.add_argument("--stiffness", type=_positive(float), default=200.0, help="spring stiffness k, N/m")
     j.add_argument("--damping", type=_non_negative(float), default=0.02, help="spring damping c, N·s/m")
-    j.add_argument("--layers", type=_positive(int), default=2, help="shell layers")
+    j.add_argument("--layers", type=_range(int, 1, 8), default=2, help="shell layers")
     j.add_argument("--thickness", type=_positive(float), default=None,
                    help="shell thickness, metres (default: a fifth of the centre's distance to the surface)%(default).0s")
     j.add_argument("--boundary", type=Path, default=None, metavar="JSON",
                    help='boundary nodes: {"vertices": [...]} or {"nodes": [...]} (default: the back of the body)%(default).0s')
-    j.add_argument("--seconds", type=_positive(float), default=4.0, help="clip length (shaken for the first half)")
-    j.add_argument("--fps", type=_positive(float), default=30.0, help="frames per second")
+    j.add_argument("--seconds", type=_seconds, default=4.0, help="clip length (shaken for the first half)")
+    j.add_argument("--fps", type=_rate, default=30.0, help="frames per second")
     j.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
     j.add_argument("--amplitude", type=_non_negative(float), default=0.03, help="shake amplitude, metres")
     j.add_argument("--frequency", type=_positive(float), default=2.0, help="shake frequency, Hz")
-    j.add_argument("--substeps", type=_positive(int), default=2, help="integrator steps per frame")
-    j.add_argument("--iterations", type=_positive(int), default=8,
+    j.add_argument("--substeps", type=_range(int, 1, 64), default=2, help="integrator steps per frame")
+    j.add_argument("--iterations", type=_range(int, 1, 1000), default=8,
                    help="the most local/global iterations a step (length springs)")
     j.add_argument("--springs", choices=("vector", "length"), default="vector",
                    help="vector: springs weighted as a uniform material's finite elements, which resist turning "

@@ -81,7 +81,10 @@ def expression_schedule(names: list[str], steps: tuple[str, ...], fps: float, se
         for name in step.split("+"):
             name = name.strip()
             if name not in index:
-                raise UnknownExpressionError(f"unknown expression {name!r}; the rig has: {', '.join(names)}")
+                raise UnknownExpressionError(
+                    f"unknown expression {name!r}; the rig has: {', '.join(names)}" if names else
+                    "the rig has no expressions (a mesh with no blendshapes); give it the 52 with "
+                    "`physrig clone --target MESH` first")
             ids.append(index[name])
         groups.append(ids)
     per = max(1, round(seconds * fps))

@@ -206,22 +206,130 @@ _COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, 
              "clone": _cmd_clone, "animate": _cmd_animate, "batch": _cmd_batch, "jiggle": _cmd_jiggle}
 
 
+def _files(args) -> tuple[dict, dict, tuple[str, ...]]:
+    """A command's input files and output files, each by the flag that names it, and the
+    inputs that may be folders (of images)."""
+    a, cmd = args, args.command
+    if cmd == "track":
+        return {"VIDEO": a.video}, {"-o": a.output, "--overlay": a.overlay}, ("VIDEO",)
+    if cmd == "solve":
+        return {"TRACK": a.track, "--rig": a.rig}, {"-o": a.output, "--csv": a.csv}, ()
+    if cmd == "synth":
+        return {"--rig": a.rig}, {"-o (its video.mp4)": a.output / "video.mp4",
+                                  "-o (its truth.npz)": a.output / "truth.npz"}, ()
+    if cmd == "embed":
+        return {"--rig": a.rig, "--override": a.override}, {"-o": a.output}, ()
+    if cmd == "clone":
+        return ({"--target": a.target, "--rig": a.rig, "--correspondences": a.correspondences},
+                {"-o": a.output, "--preview": a.preview}, ())
+    if cmd == "animate":
+        character = Path(a.character) if a.character and a.character != "canonical-face" else None
+        report = a.report if a.report is not None else a.output.with_suffix(".report.json")
+        return ({"VIDEO": a.video, "--character": character, "--beta": a.beta if isinstance(a.beta, Path) else None},
+                {"-o": a.output, "--csv": a.csv, "--glb": a.glb, "--pc2": a.pc2, "--report": report}, ("VIDEO",))
+    if cmd == "preview":
+        return {"--rig": a.rig}, {"-o": a.output}, ()
+    if cmd == "jiggle":
+        return {"MESH": a.mesh, "--boundary": a.boundary}, {"-o": a.output}, ()
+    return {}, {}, ()
+
+
+def _check_files(args) -> None:
+    """Inputs that exist must be regular files (a FIFO or a device would block or never
+    end); no output may be an input or another output. Before any work."""
+    from physrig.files import check_input
+    from physrig.io import check_distinct
+
+    inputs, outputs, folders = _files(args)
+    for flag, path in inputs.items():
+        if path is not None and os.path.lexists(path):
+            check_input(path, flag if flag.isupper() else f"{flag} file", folder=flag in folders)
+    check_distinct(inputs, outputs)
+
+
+def _os_message(exc: OSError) -> str:
+    """An I/O error at the command's boundary as one line: what happened, where, what to do."""
+    import errno
+
+    from physrig.io import partial_target
+
+    where = ""
+    if exc.filename:
+        name = Path(str(exc.filename))
+        where = f" ({name.parent / partial_target(name.name)})"
+    if exc.errno == errno.ENOSPC:
+        return f"no space left on the device{where}; free some space or choose an output folder on another disk"
+    if exc.errno == errno.EROFS:
+        return f"the file system is read-only{where}; choose an output folder you can write"
+    if exc.errno in (errno.EACCES, errno.EPERM):
+        return f"permission denied{where}; choose a path you can write, or change its permissions"
+    return f"{exc.strerror or exc}{where}"
+
+
+def _one_line(text: str) -> str:
+    """An error message as the user should see it: one line, our temporary names replaced
+    by the files they stand for."""
+    import re
+
+    from physrig.io import partial_target
+
+    text = re.sub(r"[^\s'\"]*\.\d+(?:@[\w.-]*)?(?:\.[a-z]+)?\.partial",
+                  lambda m: str(Path(m.group(0)).parent / partial_target(Path(m.group(0)).name)), text)
+    return " ".join(text.split())
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: the work stops, partial outputs are removed."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``physrig`` command; returns the exit status."""
+    import signal
+    import threading
+
+    from physrig import io
     from pipeline._parser import build_parser
 
     args = build_parser().parse_args(argv)
+    io.guard = io.OutputGuard()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
+    code, kind, message = 1, "error", None
     with warnings.catch_warnings():  # library warnings (a body with no boundary, ...) as one line each
         warnings.showwarning = lambda message, category, *rest: print(
-            f"physrig {args.command}: warning: {message}", file=sys.stderr)
+            f"physrig {args.command}: warning: {_one_line(str(message))}", file=sys.stderr)
         try:
-            return _COMMANDS[args.command](args)
+            if args.command != "info":
+                from physrig.paths import check_home
+
+                check_home()
+            _check_files(args)
+            code = _COMMANDS[args.command](args)
         except PhysrigError as exc:
-            print(f"physrig {args.command}: error: {exc}", file=sys.stderr)
-            return 1
+            message = str(exc)
+        except Terminated:
+            code, kind, message = 143, "terminated", "no partial output was kept"
         except KeyboardInterrupt:
-            print(f"physrig {args.command}: interrupted; no partial output was kept", file=sys.stderr)
-            return 130
+            code, kind, message = 130, "interrupted", "no partial output was kept"
+        except MemoryError:
+            message = "not enough memory for this input; give a smaller one (fewer triangles, frames or pixels)"
+        except OSError as exc:
+            message = _os_message(exc)
+        except Exception as exc:  # a bug of ours: said in one line; PHYSRIG_DEBUG=1 shows where
+            if os.environ.get("PHYSRIG_DEBUG"):
+                raise
+            message = (f"internal error ({type(exc).__name__}: {exc}); please report it with the command line "
+                       "(PHYSRIG_DEBUG=1 shows the traceback)")
+        finally:
+            if code != 0:
+                io.guard.rollback()
+        if message is not None:
+            print(f"physrig {args.command}: {kind}{':' if kind == 'error' else ';'} {_one_line(message)}", file=sys.stderr)
+    return code
 
 
 def entry() -> None:

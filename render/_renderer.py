@@ -249,11 +249,16 @@ class FaceRenderer:
             inner = getattr(self._renderer, "_renderer", None)
             if inner is not None and not depth:
                 inner.color_only = True
+            most = _max_samples() if options.samples else 0
         except Exception as exc:  # pyrender raises bare errors when the context cannot be made
             raise GLPlatformError(
                 f"cannot create an offscreen OpenGL context on {self.platform} ({type(exc).__name__}: {exc}); "
                 f"try PHYSRIG_GL={'osmesa' if self.platform == 'egl' else 'egl'}"
             ) from None
+        if options.samples > most:
+            self.close()
+            raise GLPlatformError(f"{options.samples} MSAA samples asked, the OpenGL platform here ({self.platform}) "
+                                  f"gives at most {most}; use --samples {max(s for s in (0, 2, 4, 8) if s <= most)}")
         self._uploaded = False
 
     def render(self, V: np.ndarray, head_pose: np.ndarray | None = None) -> RenderResult:
@@ -311,3 +316,10 @@ def _look_from(direction: np.ndarray, target: np.ndarray) -> np.ndarray:
     pose[:3, :3] = np.stack([x, y, z], axis=1)
     pose[:3, 3] = target + z
     return pose
+
+
+def _max_samples() -> int:
+    """The most MSAA samples the current context's renderbuffers take."""
+    from OpenGL import GL
+
+    return int(GL.glGetIntegerv(GL.GL_MAX_SAMPLES))

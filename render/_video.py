@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from fractions import Fraction
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import cv2
 import numpy as np
 
 from physrig import OutputPathError, UsageError, VideoWriteError
-from physrig.io import atomic_output, check_writable
+from physrig.io import atomic_output, check_writable, os_error, partial_path
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:
@@ -54,7 +55,7 @@ class Mp4Writer:
         self.size = (int(width), int(height))
         self.frames = 0
         check_writable(self.path, "video output")
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        self._tmp = partial_path(self.path)
         try:
             self._container = av.open(str(self._tmp), mode="w", format="mp4", options={"movflags": "+faststart"})
         except (OSError, av.FFmpegError) as exc:
@@ -68,6 +69,9 @@ class Mp4Writer:
         if threads:
             self._stream.codec_context.thread_count = int(threads)
         self._pad = (h - self.size[1], w - self.size[0])
+        if any(self._pad):
+            warnings.warn(f"{self.path.name}: frames of {self.size[0]}x{self.size[1]} are written as {w}x{h} "
+                          "(H.264 in yuv420p needs even sides; the edge pixels repeated)", stacklevel=2)
 
     def write(self, rgb: np.ndarray) -> None:
         """Encode one frame, uint8 RGB ``(height, width, 3)``."""
@@ -85,7 +89,8 @@ class Mp4Writer:
             for packet in self._stream.encode(frame):
                 self._container.mux(packet)
         except (OSError, av.FFmpegError) as exc:
-            raise VideoWriteError(f"encoding frame {self.frames} of {self.path} failed: {exc}") from None
+            raise os_error(exc, self.path) or VideoWriteError(
+                f"encoding frame {self.frames} of {self.path} failed: {exc}") from None
         self.frames += 1
 
     def close(self, keep: bool = True) -> None:
@@ -104,7 +109,7 @@ class Mp4Writer:
             if keep:
                 os.replace(self._tmp, self.path)
         except (OSError, av.FFmpegError) as exc:
-            raise VideoWriteError(f"finishing {self.path} failed: {exc}") from None
+            raise os_error(exc, self.path) or VideoWriteError(f"finishing {self.path} failed: {exc}") from None
         finally:
             if self._container is not None:
                 with contextlib.suppress(Exception):

@@ -271,6 +271,20 @@ def _shell(V, F, thickness, layers, smooth, max_rounds=40):
     raise error
 
 
+#: The most tetrahedra a body may be made of (about a gigabyte at the peak of building one).
+MAX_TETRAHEDRA = 600_000
+
+
+def _check_size(F: np.ndarray, layers: int) -> None:
+    """Refuse, before any work, a body whose tetrahedra would not fit the memory they need."""
+    count = 3 * len(F) * layers + len(F)
+    if count > MAX_TETRAHEDRA:
+        raise TetrahedralizationError(
+            f"a soft body of {len(F)} triangles and {layers} layers would have {count:,} tetrahedra, more than the "
+            f"{MAX_TETRAHEDRA:,} physrig builds; decimate the mesh (to about {MAX_TETRAHEDRA // (3 * layers + 1):,} "
+            "triangles) or use fewer layers")
+
+
 def extrude_shell(V: np.ndarray, F: np.ndarray, thickness: float = 0.01, layers: int = 1,
                   smooth_normals: int = 2) -> TetMesh:
     """A volumetric shell under an (open or closed) surface, extruded inward along its normals.
@@ -301,6 +315,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness: float = 0.01, layers:
         raise TetrahedralizationError(f"a shell needs at least one layer, found {layers}")
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
+    _check_size(F, layers)
     check_surface(V, F, closed=False)
     X, T, layer, h = _shell(V, F, thickness, layers, smooth_normals)
     return TetMesh(X, T, layer, len(V), h)
@@ -330,6 +345,7 @@ def fill_closed(V: np.ndarray, F: np.ndarray, layers: int = 2, thickness: float 
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
+    _check_size(F, layers)
     check_surface(V, F, closed=True)
     volume = enclosed_volume(V, F)
     if volume <= 0:

@@ -3,6 +3,7 @@ streamed frame by frame with exact presentation times and the display rotation a
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -11,7 +12,8 @@ import av
 import cv2
 import numpy as np
 
-from physrig import InputNotFoundError, VideoReadError
+from physrig import VideoReadError
+from physrig.files import check_input
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -47,9 +49,7 @@ class VideoSource:
     """
 
     def __init__(self, path: str | Path, fps: float = 30.0):
-        self.path = Path(path)
-        if not self.path.exists():
-            raise InputNotFoundError(f"video not found: {self.path}")
+        self.path = check_input(path, "video", folder=True)
         self._container = None
         self.truncated = False
         if self.path.is_dir():
@@ -96,7 +96,11 @@ class VideoSource:
     def __iter__(self) -> Iterator[Frame]:
         if self._container is None:
             for i, p in enumerate(self._images):
-                yield Frame(i, i / self.fps, self._read_image(p))
+                rgb = self._read_image(p)
+                if (rgb.shape[1], rgb.shape[0]) != self.size:
+                    raise VideoReadError(f"image {p} is {rgb.shape[1]}x{rgb.shape[0]}, the folder's first "
+                                         f"{self.size[0]}x{self.size[1]}; the images of a folder must share one size")
+                yield Frame(i, i / self.fps, rgb)
             return
         tb = self._stream.time_base
         first_pts = None
@@ -123,6 +127,10 @@ class VideoSource:
             raise VideoReadError(f"{self.path} has a video stream but no frames")
         if index == 0:
             raise VideoReadError(f"{self.path} could not be decoded (damaged or truncated before its first frame)")
+        claimed = int(self._stream.frames or 0)
+        if self.truncated or index < 0.95 * claimed:
+            warnings.warn(f"{self.path}: {index} frames decoded" + (f" of the {claimed} its container claims" if claimed
+                          else "") + "; the file seems damaged or cut short, and the rest is left out", stacklevel=2)
 
     def close(self) -> None:
         if self._container is not None:

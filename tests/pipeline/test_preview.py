@@ -54,5 +54,21 @@ def test_preview_writes_the_scheduled_frames(physrig, tmp_path):
 
 def test_bad_size_flag_is_one_line(physrig, tmp_path):
     assert_clean_failure(physrig("preview", "--size", "640by480", "-o", tmp_path / "x.mp4"), r"--size.*WIDTHxHEIGHT")
-    assert_clean_failure(physrig("preview", "--fps", "0", "-o", tmp_path / "x.mp4"), r"--fps.*positive")
+    assert_clean_failure(physrig("preview", "--fps", "0", "-o", tmp_path / "x.mp4"), r"--fps.*above 0")
     assert not list(tmp_path.iterdir())
+
+
+def test_msaa_samples_beyond_the_platform_are_refused_with_what_it_gives(physrig, tmp_path):
+    """--samples 8 renders where the OpenGL platform gives 8, and is otherwise refused in one
+    line naming the most it gives; that count then renders."""
+    import re
+
+    common = ["preview", "--expressions", "jawOpen", "--seconds", "0.1", "--size", "64x64"]
+    proc = physrig(*common, "--samples", "8", "-o", tmp_path / "a.mp4")
+    if proc.returncode != 0:
+        assert_clean_failure(proc, r"8 MSAA samples asked, .* gives at most \d+; use --samples [024]")
+        assert not (tmp_path / "a.mp4").exists()
+        most = re.search(r"use --samples (\d)", proc.stderr).group(1)
+        proc = physrig(*common, "--samples", most, "-o", tmp_path / "a.mp4")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "a.mp4").is_file()

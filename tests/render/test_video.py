@@ -66,7 +66,7 @@ def test_faststart_puts_the_index_first(rendered_frames, tmp_path):
 def test_odd_sizes_are_padded_to_even(rendered_frames, tmp_path):
     path = tmp_path / "odd.mp4"
     odd = [f[:239, :319] for f in rendered_frames[:3]]
-    with Mp4Writer(path, 30, 319, 239) as w:
+    with pytest.warns(UserWarning, match="319x239 are written as 320x240"), Mp4Writer(path, 30, 319, 239) as w:
         for f in odd:
             w.write(np.ascontiguousarray(f))
     _, back = read_back(path)

@@ -1,0 +1,121 @@
+"""``physrig animate`` stopped from outside: SIGTERM or SIGKILL, 3 s and 10 s in, to the main
+process or to the render process. Nothing is left in the output folder, the exit status
+says what happened, and a killed run's cache partials are removed by the next run."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from physrig.io import partial_path, partial_target
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _home(tmp_path):
+    from physrig.paths import cache_home
+
+    home = tmp_path / "home"
+    home.mkdir()
+    for name in ("face_landmarker", "rig", "embeddings", "modes"):
+        if (cache_home() / name).is_dir():
+            shutil.copytree(cache_home() / name, home / name)
+    return home
+
+
+def _animate(video, out: Path, home: Path, *extra) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "pipeline", "animate", str(video), "-o", str(out / "a.mp4"),
+                             "--csv", str(out / "a.csv"), "--glb", str(out / "a.glb"), "--pc2", str(out / "a.pc2"),
+                             *extra], env={**os.environ, "PHYSRIG_HOME": str(home)}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["main", "render"])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+@pytest.mark.parametrize("after", [3.0, 10.0], ids=["3s", "10s"])
+def test_stopped_animate_leaves_nothing(footage, tmp_path, target, sig, after):
+    home, out = _home(tmp_path), tmp_path / "out"
+    proc = _animate(footage / "d6.mp4", out, home)  # 34 s of real footage: still running at 10 s
+    time.sleep(after)
+    assert proc.poll() is None, proc.communicate()
+    render = _children(proc.pid)
+    assert render, "the render process has not started"
+    victim = proc.pid if target == "main" else render[0]
+    os.kill(victim, sig)
+    _, err = proc.communicate(timeout=90)
+    deadline = time.time() + 30  # a render process whose parent was killed notices within a second or two
+    while any(_alive(p) for p in render) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(p) for p in render), "the render process outlived the run"
+    if target == "main":
+        assert proc.returncode == (143 if sig == signal.SIGTERM else -signal.SIGKILL), err
+    else:
+        assert proc.returncode == 1, err
+    if proc.returncode > 0:
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "Traceback" not in err and ".partial" not in err, err
+    left = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    assert left == [], f"left in the output folder: {left}"
+
+    # What a killed main process leaves in the cache (its track's partial file) goes with the next run.
+    stale = [p for p in (home / "animate").iterdir() if p.name.endswith(".partial")] if (home / "animate").is_dir() else []
+    if sig == signal.SIGKILL and target == "main":
+        assert stale and all(str(proc.pid) in p.name for p in stale), stale
+    nxt = _animate(footage / "d0.mp4", tmp_path / "next", home, "--end", "0.5")
+    _, err = nxt.communicate(timeout=120)
+    assert nxt.returncode == 0, err
+    assert not [p for p in (home / "animate").iterdir() if p.name.endswith(".partial")]
+
+
+def test_partial_names_map_back_to_the_outputs():
+    """Messages name the file the user asked for, never our temporary name for it."""
+    assert partial_target(".a.mp4.123.partial") == "a.mp4"
+    assert partial_target("..a.mp4.123.video.partial.456.partial") == "a.mp4"
+    assert partial_target("a.mp4") == "a.mp4"
+    assert partial_target(partial_path(partial_path("/x/a.mp4", "video")).name) == "a.mp4"
+    assert partial_path("/x/a.mp4").parent == Path("/x")
+
+
+@pytest.mark.slow
+def test_track_overlay_stopped_then_run_again(footage, tmp_path):
+    """SIGTERM in ``track --overlay`` keeps nothing; what a SIGKILL leaves beside the outputs
+    (it cannot clean up) goes with the next run that writes there."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "pipeline", "track", str(footage / "d6.mp4"), "-o", str(out / "t.npz"),
+           "--overlay", str(out / "o.mp4")]
+    for sig, code in ((signal.SIGTERM, 143), (signal.SIGKILL, -signal.SIGKILL)):
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)
+        assert proc.poll() is None
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == code, err
+        left = sorted(p.name for p in out.iterdir()) if out.exists() else []
+        if sig == signal.SIGTERM:
+            assert left == [] and "Traceback" not in err, (left, err)
+        else:
+            assert left and all(f".{proc.pid}@" in n and n.endswith(".partial") for n in left), left
+    done = subprocess.run([sys.executable, "-m", "pipeline", "track", str(footage / "d0.mp4"), "-o", str(out / "t.npz")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["t.npz"]
