@@ -180,7 +180,9 @@ def _cmd_info(args) -> int:
     except PhysrigError as exc:
         gl = f"unavailable ({exc})"
     print(f"OpenGL platform: {gl}")
-    print(f"cache directory: {cache_home()}")
+    home = cache_home()
+    problem = " (a file, not a folder: point PHYSRIG_HOME at a folder)" if home.exists() and not home.is_dir() else ""
+    print(f"cache directory: {home}{problem}")
     for st in status():
         print(f"  asset {st.name:16s} {'ok' if st.ok else 'MISSING'}: {st.detail}")
     return 0
