@@ -41,7 +41,9 @@ class AnimateConfig:
     ``thickness`` (metres, None: the first of :attr:`rig.PhysicsLayer.THICKNESSES` the mesh
     takes) are the spring mesh's; ``start``/``end`` seconds of the video; ``csv``/``glb``/``pc2``/``report``
     the exports (None: not written, but the report, which defaults to :attr:`report_path`);
-    ``csv_fps`` the CSV's frame rate (None: the video's frames).
+    ``csv_fps`` the CSV's frame rate (None: the video's frames); ``physics_file`` a physics file
+    (:func:`rig.read_physics`, saved by ``physrig studio``) whose settings and maps replace
+    ``beta`` and the tissue's.
 
     Raises
     ------
@@ -73,6 +75,7 @@ class AnimateConfig:
     calibrate: bool = True
     cache: bool = True
     samples: int = 0
+    physics_file: Path | None = None
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
@@ -198,8 +201,15 @@ class AnimateRun:
         if child is not None:
             child.start(self.spec)
         with _stage("simulate"):
-            self.physics = PhysicsLayer(ch, c.beta, c.stiffness, c.damping, c.density, c.thickness, c.physics,
-                                        c.frequency, c.damping_ratio)
+            if c.physics_file is not None:  # the tissue and maps painted in physrig studio
+                from rig import read_physics
+
+                s = read_physics(c.physics_file, ch.n_vertices)
+                self.physics = PhysicsLayer(ch, s.beta, s.stiffness, s.damping, s.density, s.thickness, c.physics,
+                                            s.frequency, s.damping_ratio, fixed=s.fixed, free=s.free)
+            else:
+                self.physics = PhysicsLayer(ch, c.beta, c.stiffness, c.damping, c.density, c.thickness, c.physics,
+                                            c.frequency, c.damping_ratio)
         self.timings["setup_s"] = time.perf_counter() - clock
 
         # The track and the solve, from the cache when this video was seen with these settings.
@@ -365,6 +375,7 @@ class AnimateRun:
             },
             "no_face_frames": _ranges([int(k) for k in np.flatnonzero(~present)]),
             "physics": {"on": c.physics, "repaired_tetrahedra": self.physics.repaired,
+                        "file": None if c.physics_file is None else str(c.physics_file),
                         "beta": str(c.beta) if isinstance(c.beta, Path) else c.beta,
                         **self.physics.summary(), "density": c.density,
                         "thickness": self.physics.thickness, "triangles_left_out": self.physics.left_out},

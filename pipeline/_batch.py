@@ -47,7 +47,7 @@ class TakeSpec:
         from pipeline._cache import cache_key, hash_file
 
         files = {"video": hash_file(self.video)}
-        for name in ("character", "beta"):
+        for name in ("character", "beta", "physics_file"):
             value = self.options.get(name)
             if isinstance(value, (str, Path)) and Path(value).is_file():
                 files[name] = hash_file(Path(value))
@@ -109,6 +109,8 @@ def _manifest_rows(path: Path) -> list[dict]:
 
 def _physics_options(path: Path) -> dict:
     data = read_json(path, UsageError, "physics file", f"an object setting some of {', '.join(PHYSICS_KEYS)}")
+    if isinstance(data, dict) and data.get("physrig") == "physics":  # saved by physrig studio: animate reads it
+        return {"physics_file": str(path)}
     unknown = sorted(set(data) - set(PHYSICS_KEYS)) if isinstance(data, dict) else ["(not an object)"]
     if unknown:
         raise UsageError(f"the physics file {path} sets {unknown[0]!r}; it may set {', '.join(PHYSICS_KEYS)}")

@@ -49,6 +49,9 @@ class JiggleConfig:
         turning inside out), or the paper's equal rest-length springs.
     show_nodes : bool
         Draw boundary nodes red and free nodes blue, as in the paper's figure.
+    physics_file : Path or None
+        A physics file (``physrig studio``): its density, stiffness and damping (where set)
+        replace those above; its fixed and free vertices edit the boundary.
     """
 
     output: Path
@@ -69,6 +72,7 @@ class JiggleConfig:
     iterations: int = 8
     show_nodes: bool = False
     springs: str = "vector"
+    physics_file: Path | None = None
 
 
 def load_surface(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -113,6 +117,13 @@ def run_jiggle(config: JiggleConfig) -> tuple[int, int]:
                      fill_closed, is_closed, tet_volumes)
 
     V, F = belly() if config.mesh is None else load_surface(config.mesh)
+    settings = None
+    if config.physics_file is not None:
+        from rig import read_physics
+
+        settings = read_physics(config.physics_file, len(V))
+        config = replace(config, density=settings.density, stiffness=settings.stiffness or config.stiffness,
+                         damping=config.damping if settings.damping is None else settings.damping)
     closed = is_closed(F)
     if closed:
         mesh = fill_closed(V, F, config.layers, config.thickness)
@@ -124,7 +135,11 @@ def run_jiggle(config: JiggleConfig) -> tuple[int, int]:
         z = mesh.X[:, 2]
         mask = (z < z.min() + 0.25 * (z.max() - z.min())) | (mesh.layer < 0)
     else:
-        mask = None  # the shell's inner layer
+        mask = mesh.layer == mesh.layer.max()  # the shell's inner layer
+    if settings is not None:  # painted: fixed columns held, free ones let go (but the innermost layer)
+        column = np.arange(mesh.layer.max() + 1)[:, None] * mesh.n_surface
+        mask[(column[:-1] + settings.free).ravel()] = False
+        mask[(column + settings.fixed).ravel()] = True
     model = build_spring_model(mesh, config.density, config.stiffness, config.damping, mask, kind=config.springs)
     if config.springs == "vector":  # at rest, the body's own pose: it is shaken, not turned
         model = replace(model, weight=fem_weights(mesh, model.springs))

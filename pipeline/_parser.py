@@ -123,6 +123,10 @@ def _animate_options(an: argparse.ArgumentParser, exports: bool = True) -> None:
     an.add_argument("--density", type=_positive(float), default=1050.0, help="density ρ, kg/m³")
     an.add_argument("--thickness", type=_positive(float), default=None,
                     help="soft-tissue shell thickness, metres (default: 1 cm, or 5 or 2.5 mm where the mesh cannot take it)%(default).0s")
+    an.add_argument("--physics", type=Path, default=None, metavar="FILE", dest="physics_file",
+                    help="a physics file saved by physrig studio: its tissue settings, beta map and boundary replace "
+                         "--beta, --frequency, --damping-ratio, --stiffness, --damping, --density and "
+                         "--thickness%(default).0s")
     an.add_argument("--no-physics", action="store_true", help="the blendshape animation alone, no spring mesh")
     an.add_argument("--layout", choices=("side-by-side", "render"), default="side-by-side",
                     help="the input with its landmarks beside the render, or the render alone")
@@ -295,8 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Live Link CSV, GLB, PC2, report and a thumbnail), and write OUTDIR/summary.csv, "
                                    "summary.json and index.html. Inputs are videos, folders of videos (or of images: "
                                    "one take), or manifests: a CSV with a header or a JSON list, a take a row, with "
-                                   "the columns take, video (required), character, beta, physics (a JSON file of "
-                                   "frequency, damping_ratio, stiffness, damping, density, thickness, beta, physics), "
+                                   "the columns take, video (required), character, beta, physics (a physics file saved "
+                                   "by physrig studio, or a JSON file of frequency, damping_ratio, stiffness, damping, "
+                                   "density, thickness, beta, physics), "
                                    "start and end; paths relative to the manifest. Takes run on a local pool of "
                                    "processes, or with --ray on a Ray cluster (inputs and OUTDIR on storage every node "
                                    "sees). A take whose outputs are complete and whose inputs and options are "
@@ -310,6 +315,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the takes as Ray tasks: on a Ray instance started here, or on the cluster at ADDRESS "
                         "(ray://host:10001 or host:6379); needs pip install 'physrig[ray]'%(default).0s")
     _animate_options(b, exports=False)
+
+    st = sub.add_parser("studio", formatter_class=fmt, help="a browser editor of the physics: paint beta and the boundary",
+                        description="A local web app (127.0.0.1, a random token in the URL it prints) showing the "
+                                    "character with its spring mesh: paint beta and which nodes are fixed to the skull, "
+                                    "set the tissue (frequency, damping ratio, density, thickness, or k and c), run "
+                                    "the real simulation on a test motion or the first seconds of --video and play it; "
+                                    "undo and redo; save a physics file that physrig animate --physics and jiggle "
+                                    "--physics read. It reads and writes only the files named here and the save folder.")
+    st.add_argument("--character", default=None, metavar="MESH|RIG",
+                    help="the character, as physrig animate takes it (default: the built-in head)%(default).0s")
+    st.add_argument("--video", type=Path, default=None, help="a clip whose first seconds the preview can play%(default).0s")
+    st.add_argument("--physics", type=Path, default=None, metavar="FILE",
+                    help="a physics file to start from and to save to%(default).0s")
+    st.add_argument("--save-dir", type=Path, default=Path("out/studio"), help="the folder physics files are saved in")
+    st.add_argument("--port", type=_range(int, 0, 65535), default=8765, help="the port (0: any free one)")
+    st.add_argument("--no-browser", action="store_true", help="only print the URL")
 
     j = sub.add_parser("jiggle", formatter_class=fmt, help="shake a soft body's boundary and render its jiggle to MP4",
                        description="The shaking belly of Dinghuang Ji's Physical based Rigging: a closed mesh (the built-in belly when none is given) "
@@ -336,5 +357,8 @@ def build_parser() -> argparse.ArgumentParser:
     j.add_argument("--springs", choices=("vector", "length"), default="vector",
                    help="vector: springs weighted as a uniform material's finite elements, which resist turning "
                         "inside out; length: the paper's equal rest-length springs")
+    j.add_argument("--physics", type=Path, default=None, metavar="FILE", dest="physics_file",
+                   help="a physics file saved by physrig studio: its density, stiffness and damping (where set) and "
+                        "its fixed and free vertices%(default).0s")
     j.add_argument("--show-nodes", action="store_true", help="draw boundary nodes red, free nodes blue")
     return p

@@ -116,7 +116,8 @@ def _animate_options(args) -> dict:
                 frequency=args.frequency, damping_ratio=args.damping_ratio, density=args.density,
                 thickness=args.thickness, physics=not args.no_physics, layout=args.layout, csv_fps=args.csv_fps,
                 start=args.start, end=args.end, focal=args.focal, neutral=args.neutral,
-                calibrate=not args.no_calibration, cache=not args.no_cache, samples=args.samples)
+                calibrate=not args.no_calibration, cache=not args.no_cache, samples=args.samples,
+                physics_file=args.physics_file)
 
 
 def _cmd_batch(args) -> int:
@@ -149,10 +150,29 @@ def _cmd_jiggle(args) -> int:
         layers=args.layers, thickness=args.thickness, boundary=args.boundary, seconds=args.seconds, fps=args.fps,
         width=args.size[0], height=args.size[1], amplitude=args.amplitude, frequency=args.frequency,
         substeps=args.substeps, iterations=args.iterations, show_nodes=args.show_nodes, springs=args.springs,
+        physics_file=args.physics_file,
     )
     frames, inverted = run_jiggle(config)
     print(f"wrote {config.output} ({frames} frames, {frames / config.fps:.2f} s; "
           f"{inverted} tetrahedra inside out over them)")
+    return 0
+
+
+def _cmd_studio(args) -> int:
+    from pipeline._studio import StudioConfig
+    from pipeline._studio_app import serve
+
+    config = StudioConfig(character=args.character, video=args.video, physics=args.physics, save_dir=args.save_dir,
+                          port=args.port, open_browser=not args.no_browser)
+
+    def ready(url: str) -> None:
+        print(f"physrig studio: open {url} (Ctrl-C stops it)", flush=True)
+        if config.open_browser and (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            import webbrowser
+
+            webbrowser.open(url)
+
+    serve(config, ready)
     return 0
 
 
@@ -205,7 +225,8 @@ def _cmd_preview(args) -> int:
 
 _COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, "track": _cmd_track, "embed": _cmd_embed,
              "solve": _cmd_solve, "synth": _cmd_synth,
-             "clone": _cmd_clone, "animate": _cmd_animate, "batch": _cmd_batch, "jiggle": _cmd_jiggle}
+             "clone": _cmd_clone, "animate": _cmd_animate, "batch": _cmd_batch, "jiggle": _cmd_jiggle,
+             "studio": _cmd_studio}
 
 
 def _files(args) -> tuple[dict, dict, tuple[str, ...]]:
@@ -227,12 +248,16 @@ def _files(args) -> tuple[dict, dict, tuple[str, ...]]:
     if cmd == "animate":
         character = Path(a.character) if a.character and a.character != "canonical-face" else None
         report = a.report if a.report is not None else a.output.with_suffix(".report.json")
-        return ({"VIDEO": a.video, "--character": character, "--beta": a.beta if isinstance(a.beta, Path) else None},
+        return ({"VIDEO": a.video, "--character": character, "--beta": a.beta if isinstance(a.beta, Path) else None,
+                 "--physics": a.physics_file},
                 {"-o": a.output, "--csv": a.csv, "--glb": a.glb, "--pc2": a.pc2, "--report": report}, ("VIDEO",))
     if cmd == "preview":
         return {"--rig": a.rig}, {"-o": a.output}, ()
+    if cmd == "studio":
+        character = Path(a.character) if a.character and a.character != "canonical-face" else None
+        return {"--character": character, "--video": a.video}, {"--physics": a.physics}, ()
     if cmd == "jiggle":
-        return {"MESH": a.mesh, "--boundary": a.boundary}, {"-o": a.output}, ()
+        return {"MESH": a.mesh, "--boundary": a.boundary, "--physics": a.physics_file}, {"-o": a.output}, ()
     return {}, {}, ()
 
 

@@ -5,7 +5,7 @@ Rooms: ``_mesh``, ``_obj``, ``_gltf``, ``_npz`` and ``_files`` (meshes and their
 ``load_rig``/``save_rig`` by suffix); ``_rig`` (the rig and its landmark embedding);
 ``_makehuman`` (the default head); ``_fit`` and ``_solve`` (landmarks to pose and weights);
 ``_warp``, ``_correspondence``, ``_transfer`` and ``_cloning`` (expression cloning);
-``_tetra``, ``_spring``, ``_secondary``, ``_physrig`` and ``_physics`` (the physics);
+``_tetra``, ``_spring``, ``_secondary``, ``_physrig``, ``_physics`` and ``_physics_file`` (the physics);
 ``_closest`` and ``_shapes`` (closest points, built-in shapes).
 """
 
@@ -21,6 +21,7 @@ from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangu
 from rig._obj import ObjData, parse_obj, read_obj
 from rig._modes import natural, tune
 from rig._physics import PhysicsLayer
+from rig._physics_file import PhysicsSettings, read_physics, settings_from_json, write_physics
 from rig._physrig import PhysicalRigging, beta_map
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, part_material
 from rig._secondary import SecondaryMotion, face_boundary
@@ -61,6 +62,10 @@ __all__ = [
     "Performance",
     "PhysicalRigging",
     "PhysicsLayer",
+    "PhysicsSettings",
+    "read_physics",
+    "settings_from_json",
+    "write_physics",
     "Rig",
     "SecondaryMotion",
     "SpringIntegrator",

@@ -77,6 +77,9 @@ class PhysicsLayer:
     cutoff, translation_cutoff : float
         The drive's low-pass cutoffs, Hz, for the rotation and weights and for the head's
         translation (0: the raw motion).
+    fixed, free : ndarray of int, optional
+        Character vertices held to the animation through the shell, or let move where the
+        default boundary holds them (a physics file's, :mod:`rig._physics_file`).
     """
 
     #: Shell thicknesses tried in turn when none is given: a coarse or folded mesh (a face
@@ -96,7 +99,7 @@ class PhysicsLayer:
     def __init__(self, rig: Rig, beta=1.0, stiffness: float | None = None, damping: float | None = None,
                  density: float = 1050.0, thickness: float | None = None, physics: bool = True,
                  frequency: float = FREQUENCY, damping_ratio: float = DAMPING_RATIO, cutoff: float = CUTOFF,
-                 translation_cutoff: float = TRANSLATION_CUTOFF):
+                 translation_cutoff: float = TRANSLATION_CUTOFF, fixed=None, free=None):
         self.rig = rig
         self.skin = rig.vertices_of_part(rig.skin_part)
         self.energy = PhysicalRigging(rig, beta)
@@ -109,6 +112,8 @@ class PhysicsLayer:
             tries = (thickness,) if thickness is not None else self.THICKNESSES
             springs = {"density": density, "stiffness": stiffness, "damping": damping, "frequency": frequency,
                        "damping_ratio": damping_ratio, "kind": "vector", "weights": "fem", "flat": self.FLAT}
+            self.painted = (np.zeros(0, np.int64) if fixed is None else np.asarray(fixed, np.int64),
+                            np.zeros(0, np.int64) if free is None else np.asarray(free, np.int64))
             self.sim, self.thickness, self.left_out = self._build(rig, F, tries, springs)
 
     def _build(self, rig, F, tries, springs):
@@ -122,9 +127,11 @@ class PhysicsLayer:
                 skin = np.unique(F)
                 remap = np.full(rig.n_vertices, -1, dtype=np.int64)
                 remap[skin] = np.arange(len(skin))
+                fixed, free = (remap[v][remap[v] >= 0] for v in self.painted)  # painted skin vertices, local
                 try:
                     sim = SecondaryMotion.for_surface(rig.neutral[skin], remap[F], thickness=h,
-                                                      shapes=rig.neutral[skin] + rig.deltas[:, skin], **springs)
+                                                      shapes=rig.neutral[skin] + rig.deltas[:, skin], fixed=fixed,
+                                                      free=free, **springs)
                 except TetrahedralizationError as exc:
                     error, bad = exc, getattr(exc, "faces", None)
                     if bad is None or left_out + len(bad) > 0.1 * len(rig.faces):

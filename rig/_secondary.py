@@ -109,20 +109,28 @@ class SecondaryMotion:
                     density: float = 1050.0, stiffness: float | None = None, damping: float | None = None,
                     boundary: np.ndarray | None = None, substeps: int = 1, kind: str = "vector",
                     frequency: float | None = 8.0, damping_ratio: float | None = 0.5, weights: str = "fem",
-                    flat: float = 0.015, shapes: np.ndarray | None = None, **integrator) -> "SecondaryMotion":
+                    flat: float = 0.015, shapes: np.ndarray | None = None, fixed: np.ndarray | None = None,
+                    free: np.ndarray | None = None, **integrator) -> "SecondaryMotion":
         """A shell under the surface ``V`` (n, 3), ``F`` (m, 3); boundary default :func:`face_boundary`.
 
         ``kind`` is the springs' (:class:`SpringModel`), ``weights`` their shares of ``k``:
         ``"equal"`` (the paper's) or ``"fem"`` (:func:`fem_weights`). The stiffness is
         ``stiffness`` or, when that is None, what rings the lowest mode at ``frequency``
         (Hz); the damping ``damping`` or, when None, what gives it ``damping_ratio``
-        (:func:`rig._modes.tune`). ``flat``, ``shapes``: :func:`face_boundary`'s. ``integrator``:
+        (:func:`rig._modes.tune`). ``flat``, ``shapes``: :func:`face_boundary`'s. ``fixed``, ``free``:
+        surface vertices held to the animation through the shell, or let move where the
+        boundary would hold them (all but the innermost layer). ``integrator``:
         :class:`SpringIntegrator`'s options."""
         mesh = extrude_shell(V, F, thickness, layers)
+        if boundary is None:
+            boundary = face_boundary(mesh, F, flat=flat, shapes=shapes)
+        column = np.arange(mesh.layer.max() + 1)[:, None] * mesh.n_surface  # a vertex's nodes, surface to skull
+        if free is not None and len(free):
+            boundary[(column[:-1] + np.asarray(free)).ravel()] = False
+        if fixed is not None and len(fixed):
+            boundary[(column + np.asarray(fixed)).ravel()] = True
         model = build_spring_model(mesh, density, 1.0 if stiffness is None else stiffness,
-                                   0.0 if damping is None else damping,
-                                   face_boundary(mesh, F, flat=flat, shapes=shapes) if boundary is None else boundary,
-                                   kind=kind)
+                                   0.0 if damping is None else damping, boundary, kind=kind)
         if weights == "fem":
             model = replace(model, weight=fem_weights(mesh, model.springs))
         elif weights != "equal":

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Make sure the system libraries physrig needs are present: headless OpenGL (EGL and
-# OSMesa, from Mesa), Python's venv, and Node.js (the tests' glTF validator). Installs them with apt-get when missing and
+# OSMesa, from Mesa), Python's venv, Node.js (the tests' glTF validator, the studio's three.js)
+# and Chromium (the browser tests). Installs them with apt-get when missing and
 # running as root; otherwise says which Debian/Ubuntu packages to install. Fast when
 # everything is there (no apt call).
 set -euo pipefail
@@ -14,7 +15,8 @@ have_lib 'libGL\.so\.1'           || missing+=(libgl1)
 have_lib 'libXrender\.so\.1'      || missing+=(libxrender1)
 have_lib 'libOSMesa\.so'          || missing+=(libosmesa6)
 "${PYTHON:-python3}" -c 'import venv, ensurepip' 2>/dev/null || missing+=(python3-venv)
-command -v npm >/dev/null || missing+=(nodejs npm)   # the tests validate GLBs with Khronos' gltf-validator
+command -v npm >/dev/null || missing+=(nodejs npm)   # the tests validate GLBs with Khronos' gltf-validator; the studio's three.js
+command -v chromium >/dev/null || missing+=(chromium)  # the tests drive the studio and three.js in headless Chromium
 
 [ ${#missing[@]} -eq 0 ] && exit 0
 

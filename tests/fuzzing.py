@@ -1,6 +1,6 @@
 """A seeded fuzzer of physrig's loaders: GLB, OBJ, the three ``.npz`` files (rig, track,
 performance) and the JSON side files (β map, boundary, correspondences, landmark
-overrides, batch manifest, physics file).
+overrides, batch manifest, its physics options, the studio's physics file).
 
 Each mutated file is made from a valid one (written by physrig, or by its tracker and
 solver) by byte flips, truncation, inserted or deleted runs, swaps of the structure (a
@@ -73,6 +73,8 @@ def seeds(root: Path, track: Path, performance: Path) -> dict[str, list[tuple[st
         {"landmarks": {"1": {"vertex": 2}, "2": {"triangle": 1, "bary": [0.2, 0.3, 0.5]}}},
         [{"take": "a", "video": "a.mp4", "beta": "2", "start": "0.5"}, {"video": "b.mp4", "physics": "p.json"}],
         {"frequency": 6.0, "damping_ratio": 0.4, "beta": 2, "physics": True},
+        {"physrig": "physics", "version": 1, "vertices": 4, "frequency": 8.0, "damping_ratio": 0.5, "stiffness": None,
+         "damping": None, "density": 1050.0, "thickness": 0.01, "beta": [1.0, 2.0, 0.0, 8.0], "fixed": [0], "free": [3]},
     ]
     return {
         "glb": [(".glb", (root / "seed.glb").read_bytes())],
@@ -102,12 +104,12 @@ def load(kind: str, path: Path, index: int):
     from pipeline._clone import read_correspondences
     from pipeline._embed import apply_overrides
     from pipeline._jiggle import read_boundary
-    from rig import beta_map
+    from rig import beta_map, read_physics
 
     rig = tiny_rig()
     return [lambda: beta_map(rig, path), lambda: read_boundary(path, 4, 5),
             lambda: read_correspondences(path, rig, rig), lambda: apply_overrides(rig.embedding, rig, path),
-            lambda: _manifest_rows(path), lambda: _physics_options(path)][index]()
+            lambda: _manifest_rows(path), lambda: _physics_options(path), lambda: read_physics(path, 4)][index]()
 
 
 # ---------------------------------------------------------------- mutations

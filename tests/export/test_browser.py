@@ -3,7 +3,6 @@ set-up) plays the animation in headless Chromium, and the MP4 seeks, served with
 ranges (scripts/browser_check.py)."""
 
 import shutil
-import subprocess
 import sys
 
 import numpy as np
@@ -15,33 +14,19 @@ from tests.export.test_blender import _take
 
 pytestmark = pytest.mark.browser
 
-THREE = "0.187.0"
-
-
 @pytest.fixture(scope="module")
 def chromium():
     path = shutil.which("chromium")
-    if path is None:
-        pytest.skip("Chromium is not installed (apt-get install chromium)")
+    assert path, "the browser check needs Debian's chromium (scripts/system-deps.sh installs it)"
     return path
 
 
 @pytest.fixture(scope="module")
 def three():
-    """An npm install of three.js, once, in the cache."""
-    from physrig.paths import cache_home
+    """The npm install of three.js in the cache (the studio's, made once)."""
+    from pipeline._studio import ensure_three
 
-    prefix = cache_home() / "tools" / f"three-{THREE}"
-    if not (prefix / "node_modules" / "three" / "build").is_dir():
-        assert shutil.which("npm"), "the browser check needs Node.js and npm (scripts/system-deps.sh installs them)"
-        tmp = prefix.with_name(prefix.name + ".partial")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        done = subprocess.run(["npm", "install", "--prefix", str(tmp), "--no-audit", "--no-fund", f"three@{THREE}"],
-                              capture_output=True, text=True, timeout=600)
-        assert done.returncode == 0, done.stderr[-2000:]
-        tmp.rename(prefix)
-    return prefix
+    return ensure_three()
 
 
 def test_three_plays_the_animation_and_the_video_seeks(chromium, three, tmp_path):

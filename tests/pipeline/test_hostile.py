@@ -262,6 +262,22 @@ def _cases() -> list[Case]:
         c.append(Case(f"pairs-{id_}", ["clone", "--target", "mesh.obj", "--correspondences", "c.json",
                                        "-o", "out/c.npz"], match,
                       files={"c.json": text(content if isinstance(content, str) else json.dumps(content))}))
+    # Physics files (physrig studio's) that are malformed or for another character.
+    physics = {"physrig": "physics", "version": 1, "vertices": 4}
+    for id_, content, match in [
+        ("frequency-negative", dict(physics, frequency=-1), "frequency must be a number from"),
+        ("beta-short", dict(physics, beta=[1, 2]), "beta must be a number or 4 numbers"),
+        ("fixed-and-free", dict(physics, fixed=[1], free=[1]), "both fixed and free"),
+        ("fixed-out-of-range", dict(physics, fixed=[9]), "vertex indices from 0 to 3"),
+        ("not-physics", {"frequency": 5}, "not a physrig physics file"),
+        ("version", dict(physics, version=7), "version 7"),
+    ]:
+        c.append(Case(f"physics-{id_}", JIGGLE + ["mesh.obj", "--physics", "p.json", "-o", "out/j.mp4"], match,
+                      files={"p.json": text(json.dumps(content))}))
+    c.append(Case("physics-another-character", ["animate", "clip.mp4", "--physics", "p.json", "-o", "out/a.mp4"],
+                  "painted on a character of 4 vertices", files={"p.json": text(json.dumps(physics))}))
+    c.append(Case("physics-o-is-physics", ["animate", "clip.mp4", "--physics", "p.json", "-o", "out/a.mp4",
+                                           "--csv", "p.json"], CLOBBER, files={"p.json": text(json.dumps(physics))}))
     return c
 
 

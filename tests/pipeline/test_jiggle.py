@@ -85,3 +85,23 @@ def test_boundary_from_file_fixes_those_columns(tmp_path):
     (tmp_path / "b.json").write_text(json.dumps({"vertices": [2], "nodes": [5]}))
     mask = read_boundary(tmp_path / "b.json", n_surface=4, n_nodes=13)
     np.testing.assert_array_equal(np.flatnonzero(mask), [2, 5, 6, 10])
+
+
+def test_a_physics_file_sets_the_jiggle(tmp_path):
+    """jiggle --physics: the file's fixed vertices hold the body there (the free nodes' motion
+    falls)."""
+    from pipeline._jiggle import JiggleConfig, run_jiggle
+    from rig import PhysicsSettings, belly, write_physics
+
+    V, _ = belly()
+    front = np.flatnonzero(V[:, 2] > np.percentile(V[:, 2], 40))
+    write_physics(tmp_path / "held.json", PhysicsSettings(len(V), stiffness=200.0, fixed=front))
+    write_physics(tmp_path / "plain.json", PhysicsSettings(len(V), stiffness=200.0))
+    motion = {}
+    for name in ("plain", "held"):
+        out = tmp_path / f"{name}.mp4"
+        run_jiggle(JiggleConfig(output=out, seconds=1.0, width=96, height=96, physics_file=tmp_path / f"{name}.json"))
+        with av.open(str(out)) as c:
+            frames = np.array([f.to_ndarray(format="gray").astype(float) for f in c.decode(video=0)])
+        motion[name] = np.abs(np.diff(frames[15:], axis=0)).mean()  # after the shaking: the jiggle alone
+    assert motion["held"] < 0.5 * motion["plain"]

@@ -152,3 +152,32 @@ def test_still_head_and_slow_expression_give_the_animation(layer_rig):
         M, _ = layer.step(w, np.eye(4), 1 / FPS)
         worst = max(worst, float(np.abs(M - rig.evaluate(w)).max()))
     assert worst <= 1e-4
+
+
+def _turned(layer, rig, frames=12):
+    """The simulated surfaces (the animation with the spring mesh's offsets) of a quick turn."""
+    out = []
+    for k in range(frames):
+        out.append(layer.step(np.zeros(len(rig.names)), _yaw(np.radians(20) * min(1.0, k / 9)), 1 / FPS)[1])
+    return np.array(out)
+
+
+def test_painted_fixed_vertices_follow_the_animation_and_free_ones_move(layer_rig):
+    """A physics file's boundary paint: a fixed cheek is held to the animation through the
+    shell (its offset exactly 0), where unpainted it trails the turn; a freed stretch of the
+    neck's edge, held by default, moves."""
+    rig = layer_rig
+    plain = PhysicsLayer(rig)
+    X = rig.neutral
+    held = plain.skin[plain.sim.model.boundary[: len(plain.skin)]]
+    free = plain.skin[~plain.sim.model.boundary[: len(plain.skin)]]
+    cheek = free[(X[free, 0] > 0.03) & (X[free, 2] > 0.03) & (X[free, 1] < 0.0) & (X[free, 1] > -0.07)]
+    edge = held[X[held, 1] < X[held, 1].min() + 0.01]  # the neck's cut
+    assert len(cheek) > 20 and len(edge) > 10
+    base = _turned(plain, rig)
+    painted = _turned(PhysicsLayer(rig, fixed=cheek, free=edge), rig)
+    still = np.array([rig.evaluate(np.zeros(len(rig.names)))] * len(base))
+    assert np.abs(base[:, cheek] - still[:, cheek]).max() > 1e-5  # unpainted, the cheek trails the turn
+    assert np.abs(painted[:, cheek] - still[:, cheek]).max() < 1e-12  # fixed: the animation exactly
+    assert np.abs(base[:, edge] - still[:, edge]).max() < 1e-12  # held by default
+    assert np.abs(painted[:, edge] - still[:, edge]).max() > 1e-6  # freed: it moves
