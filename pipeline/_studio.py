@@ -111,6 +111,8 @@ def video_motion(path: Path, character, seconds: float):
             times.append(frame.time)
             size = video.size
         fps = video.fps
+    if not times:
+        raise UsageError(f"{path} has no frames in its first {seconds:g} s")
     lm = np.asarray(pts, np.float32)
     track = Track(lm, lm, np.ones(len(lm), np.float32), np.asarray(times), tuple(size), str(path))
     source = default_embedded_rig()
@@ -230,8 +232,8 @@ class Studio:
         kind = data.get("motion", "turn")
         if kind not in MOTIONS or (kind == "video" and self.config.video is None):
             raise UsageError(f"motion must be one of {', '.join(self.motions())}")
-        seconds = float(data.get("seconds", 2.0))
-        if not 0.2 <= seconds <= 10.0:
+        seconds = data.get("seconds", 2.0)
+        if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not 0.2 <= seconds <= 10.0:
             raise UsageError("a preview lasts 0.2 to 10 seconds")
         fps = 30.0
         if kind == "video":

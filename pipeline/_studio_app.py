@@ -166,6 +166,8 @@ def build_app(studio: Studio):
             await ws.send_json({"type": done, "id": ident, "frames": frames})
         except PhysrigError as exc:
             await ws.send_json({"type": "error", "id": ident, "message": str(exc)})
+        except Exception as exc:  # a fault of ours: said on the page, the app goes on
+            await ws.send_json({"type": "error", "id": ident, "message": f"internal error ({type(exc).__name__}: {exc})"})
 
     async def favicon(request):
         return Response(status_code=204)
