@@ -181,7 +181,7 @@ def _child(conn, panels_fd: int) -> None:
     once written. ``None`` ends the run (outputs kept); ``"abort"``, a closed pipe or a
     vanished parent end it with the outputs deleted."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # terminated: delete the partial outputs first
+    signal.signal(signal.SIGTERM, _terminated)  # stop the stages, delete the partial outputs, then exit
     from threadpoolctl import threadpool_limits
 
     from physrig.usage import usage
@@ -218,7 +218,7 @@ def _child(conn, panels_fd: int) -> None:
     def receive(_):
         while True:
             if not conn.poll(1.0):
-                if os.getppid() != parent:
+                if os.getppid() != parent or pipeline.stopping.is_set():
                     raise _Stopped
                 continue
             shot = conn.recv()
@@ -250,6 +250,12 @@ def _child(conn, panels_fd: int) -> None:
     busy = {name: st.busy for name, st in pipeline.stats.items()}
     times = {name: (st.first, st.last) for name, st in pipeline.stats.items()}
     conn.send(("closed", busy, usage(), times))
+
+
+def _terminated(signum, frame):
+    # As Ctrl-C in a pipeline: every stage stops and closes (the writers delete their
+    # partial files) before the process ends; SystemExit would leave its threads running.
+    raise KeyboardInterrupt
 
 
 def _portable(exc: BaseException) -> BaseException:
@@ -395,7 +401,10 @@ class _Stopped(Exception):
 if __name__ == "__main__":
     from multiprocessing.connection import Connection
 
-    _child(Connection(int(sys.argv[1])), int(sys.argv[2]))
+    try:
+        _child(Connection(int(sys.argv[1])), int(sys.argv[2]))
+    except KeyboardInterrupt:  # SIGTERM: the stages have stopped and deleted their outputs
+        os._exit(1)
     # Everything is written, renamed or deleted and the OpenGL context is gone: the
     # interpreter's own teardown (pyrender's and OpenGL's modules, which the parent would
     # wait for) has nothing left to do.
