@@ -4,9 +4,11 @@ keys play the weights at their frames, and the Mesh Cache modifier plays the PC2
 k at scene frame k in FRAME and in TIME mode alike."""
 
 import json
+import os
 import shutil
 import struct
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -55,9 +57,12 @@ def test_blender_plays_the_animation_and_the_point_cache_at_their_frames(blender
     rig, take = _take(420)  # 14 s of 29.97 fps
     glb, pc2 = tmp_path / "a.glb", tmp_path / "a.pc2"
     write_exports(take, {".glb": glb, ".pc2": pc2})
+    # Debian's Blender embeds the system Python, which finds its home by looking for python3
+    # on PATH: Blender's own directory first, or a pyenv/venv python3 before it takes over.
+    env = dict(os.environ, PATH=os.pathsep.join([str(Path(blender).parent), os.environ.get("PATH", "")]))
     proc = subprocess.run([blender, "-b", "--factory-startup", "--python", str(REPO / "scripts" / "blender_check.py"),
                            "--", str(glb), "--pc2", str(pc2), "--frames", "1", "200", "400"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, env=env)
     line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("PHYSRIG_CHECK ")), None)
     assert line is not None, proc.stdout[-2000:] + proc.stderr[-2000:]
     seen = json.loads(line.split(" ", 1)[1])
