@@ -194,7 +194,7 @@ def make_server(config: StudioConfig):
         sock.close()
         raise PhysrigError(f"cannot listen on 127.0.0.1:{config.port} ({exc.strerror}); choose another --port") from None
     studio.port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(build_app(studio), log_level="warning", ws="websockets-sansio"))
+    server = uvicorn.Server(uvicorn.Config(build_app(studio), log_level="warning", ws="websockets-sansio", lifespan="off"))
     return studio, server, sock, f"http://127.0.0.1:{studio.port}/?token={studio.token}"
 
 

@@ -172,7 +172,10 @@ def _cmd_studio(args) -> int:
 
             webbrowser.open(url)
 
-    serve(config, ready)
+    try:
+        serve(config, ready)
+    except KeyboardInterrupt:  # Ctrl-C is how the app is stopped; what the page saved stays
+        print("physrig studio: stopped", file=sys.stderr)
     return 0
 
 
@@ -255,7 +258,8 @@ def _files(args) -> tuple[dict, dict, tuple[str, ...]]:
         return {"--rig": a.rig}, {"-o": a.output}, ()
     if cmd == "studio":
         character = Path(a.character) if a.character and a.character != "canonical-face" else None
-        return {"--character": character, "--video": a.video}, {"--physics": a.physics}, ()
+        # (--physics is read and saved to from the page: never taken back when the app stops)
+        return {"--character": character, "--video": a.video, "--physics": a.physics}, {}, ()
     if cmd == "jiggle":
         return {"MESH": a.mesh, "--boundary": a.boundary, "--physics": a.physics_file}, {"-o": a.output}, ()
     return {}, {}, ()

@@ -214,3 +214,30 @@ def test_a_physics_file_changes_animate_only_where_painted(physrig, tmp_path):
     moved = primitive_vertices(rig)[np.flatnonzero(np.abs(a - b).max(axis=(0, 2)) > 1e-6)]
     assert len(cheek) > 50 and len(moved) > 0.3 * len(cheek)
     assert set(moved) <= set(cheek)
+
+
+def test_ctrl_c_stops_the_studio_keeping_what_it_saved(tmp_path):
+    """The studio is stopped with Ctrl-C: exit 0, one line, and the --physics file it saved
+    to stays (it is the user's work, not a partial output)."""
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    physics = tmp_path / "mine.json"
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "studio", "--no-browser", "--port", "0", "--physics",
+                             str(physics), "--save-dir", str(tmp_path / "saved")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ, DISPLAY=""))
+    url = re.search(r"open (\S+)", proc.stdout.readline()).group(1)
+    with urllib.request.urlopen(url.replace("/?", "/api/character?"), timeout=60) as r:
+        n = json.load(r)["settings"]["vertices"]
+    body = json.dumps({"name": "(command line)", "settings": {"physrig": "physics", "version": 1, "vertices": n}})
+    request = urllib.request.Request(url.replace("/?", "/api/save?"), body.encode(), {"content-type": "application/json"})
+    with urllib.request.urlopen(request, timeout=60) as r:
+        assert json.load(r)["path"] == str(physics)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and err.strip().splitlines() == ["physrig studio: stopped"], err
+    assert json.loads(physics.read_text())["vertices"] == n
