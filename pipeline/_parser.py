@@ -181,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--rig", type=Path, default=None, help="rig file (.npz or .glb) (default: the built-in head)%(default).0s")
     v.add_argument("--expressions", default=",".join(DEFAULT_EXPRESSIONS),
                    help="comma-separated steps; join names with + to play them together")
-    v.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
+    v.add_argument("--size", type=_size, default="640x480", help="frame size WIDTHxHEIGHT")
     v.add_argument("--fps", type=_rate, default=30.0, help="frames per second")
     v.add_argument("--seconds", type=_seconds, default=1.0, help="seconds per expression step")
     v.add_argument("--head-turn", type=_range(float, -90.0, 90.0), default=10.0,
@@ -229,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     sy.add_argument("--rig", type=Path, default=None, help="the performer (default: the built-in head)%(default).0s")
     sy.add_argument("--seconds", type=_seconds, default=3.0, help="length")
     sy.add_argument("--fps", type=_rate, default=30.0, help="frames per second")
-    sy.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
+    sy.add_argument("--size", type=_size, default="640x480", help="frame size WIDTHxHEIGHT")
     sy.add_argument("--random-state", dest="seed", metavar="N", type=_range(int, 0, 2 ** 32 - 1), default=0,
                     help="which random performance: each number gives another, the same one every time")
     sy.add_argument("--seed", dest="seed", type=_range(int, 0, 2 ** 32 - 1), default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # its first name
@@ -348,7 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='boundary nodes: {"vertices": [...]} or {"nodes": [...]} (default: the back of the body)%(default).0s')
     j.add_argument("--seconds", type=_seconds, default=4.0, help="clip length (shaken for the first half)")
     j.add_argument("--fps", type=_rate, default=30.0, help="frames per second")
-    j.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT")
+    j.add_argument("--size", type=_size, default="640x480", help="frame size WIDTHxHEIGHT")
     j.add_argument("--amplitude", type=_non_negative(float), default=0.03, help="shake amplitude, metres")
     j.add_argument("--frequency", type=_positive(float), default=2.0, help="shake frequency, Hz")
     j.add_argument("--substeps", type=_range(int, 1, 64), default=2, help="integrator steps per frame")
