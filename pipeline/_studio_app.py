@@ -51,25 +51,32 @@ class Guard:
                 await receive()
                 return await send({"type": "websocket.close", "code": 1008, "reason": problem})
             return await _plain(send, 403, problem)
-        if scope["type"] == "http":
-            length = dict(scope.get("headers", [])).get(b"content-length")
-            if length is not None and (not length.isdigit() or int(length) > MAX_BODY):
-                return await _plain(send, 413, f"a request body is at most {MAX_BODY >> 20} MB")
-            receive = _bounded(receive)
-        return await self.app(scope, receive, send)
+        if scope["type"] == "websocket":
+            return await self.app(scope, receive, send)
+        too_large = f"a request body is at most {MAX_BODY >> 20} MB"
+        length = dict(scope.get("headers", [])).get(b"content-length")
+        if length is not None and (not length.isdigit() or int(length) > MAX_BODY):
+            return await _plain(send, 413, too_large)
+        # The body read here, whole and bounded, then handed on (a body in chunks says no length).
+        body, more = b"", True
+        while more:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return
+            body += message.get("body", b"")
+            more = message.get("more_body", False)
+            if len(body) > MAX_BODY:
+                return await _plain(send, 413, too_large)
+        replayed = False
 
+        async def replay():
+            nonlocal replayed
+            if replayed:
+                return await receive()
+            replayed = True
+            return {"type": "http.request", "body": body, "more_body": False}
 
-def _bounded(receive):
-    seen = 0
-
-    async def inner():
-        nonlocal seen
-        message = await receive()
-        seen += len(message.get("body", b""))
-        if seen > MAX_BODY:
-            raise ValueError("request body too large")
-        return message
-    return inner
+        await self.app(scope, replay, send)
 
 
 async def _plain(send, status: int, text: str):
@@ -194,7 +201,8 @@ def make_server(config: StudioConfig):
         sock.close()
         raise PhysrigError(f"cannot listen on 127.0.0.1:{config.port} ({exc.strerror}); choose another --port") from None
     studio.port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(build_app(studio), log_level="warning", ws="websockets-sansio", lifespan="off"))
+    server = uvicorn.Server(uvicorn.Config(build_app(studio), log_level="warning", ws="websockets-sansio", lifespan="off",
+                                            ws_max_size=MAX_BODY))
     return studio, server, sock, f"http://127.0.0.1:{studio.port}/?token={studio.token}"
 
 

@@ -55,6 +55,8 @@ def test_every_request_needs_the_token_and_the_apps_own_host_and_origin(served):
     assert forged.status_code == 403 and not (root / "saved").exists()  # CSRF
     big = client.post("/api/save", params=token, content=b" " * (9 << 20))
     assert big.status_code == 413
+    chunked = client.post("/api/save", params=token, content=(b" " * (1 << 20) for _ in range(9)))  # no length
+    assert chunked.status_code == 413
 
 
 def test_the_app_serves_and_writes_only_its_own_files(served):
