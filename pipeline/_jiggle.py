@@ -114,7 +114,7 @@ def run_jiggle(config: JiggleConfig) -> tuple[int, int]:
 
     from render import FaceRenderer, Mp4Writer, RenderOptions, draw_nodes
     from rig import (SpringIntegrator, SpringState, belly, build_spring_model, extrude_shell, fem_weights,
-                     fill_closed, is_closed, tet_volumes)
+                     fill_closed, is_closed, paint_boundary, tet_volumes)
 
     V, F = belly() if config.mesh is None else load_surface(config.mesh)
     settings = None
@@ -136,10 +136,8 @@ def run_jiggle(config: JiggleConfig) -> tuple[int, int]:
         mask = (z < z.min() + 0.25 * (z.max() - z.min())) | (mesh.layer < 0)
     else:
         mask = mesh.layer == mesh.layer.max()  # the shell's inner layer
-    if settings is not None:  # painted: fixed columns held, free ones let go (but the innermost layer)
-        column = np.arange(mesh.layer.max() + 1)[:, None] * mesh.n_surface
-        mask[(column[:-1] + settings.free).ravel()] = False
-        mask[(column + settings.fixed).ravel()] = True
+    if settings is not None:
+        paint_boundary(mesh, mask, settings.fixed, settings.free)
     model = build_spring_model(mesh, config.density, config.stiffness, config.damping, mask, kind=config.springs)
     if config.springs == "vector":  # at rest, the body's own pose: it is shaken, not turned
         model = replace(model, weight=fem_weights(mesh, model.springs))

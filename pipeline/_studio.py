@@ -17,6 +17,7 @@ only the files named on its command line and its save folder.
 
 from __future__ import annotations
 
+import functools
 import re
 import secrets
 import shutil
@@ -154,23 +155,27 @@ class Studio:
 
     # ------------------------------------------------------------------ what the page gets
 
-    def character_json(self) -> dict:
+    @functools.cached_property
+    def _geometry(self) -> dict:
+        """What the page draws, built once: the mesh, its parts and regions, the default
+        boundary (a skin vertex whose surface node it holds) and the shell's inner layer."""
         from rig import PhysicsLayer
 
         rig = self.rig
-        skin = rig.vertices_of_part(rig.skin_part)
         layer = PhysicsLayer(rig, 1.0)
         sim = layer.sim
-        boundary = np.zeros(rig.n_vertices, bool)  # a skin vertex whose surface node the default holds
+        boundary = np.zeros(rig.n_vertices, bool)
         if sim is not None:
             boundary[layer.skin] = sim.model.boundary[: sim.mesh.n_surface]
         inner = np.zeros((0, 3)) if sim is None else sim.mesh.X[sim.mesh.layer == sim.mesh.layer.max()]
         return {"vertices": np.round(rig.neutral, 6).ravel().tolist(), "faces": rig.faces.ravel().tolist(),
-                "face_part": rig.face_part.tolist(), "parts": list(rig.part_names), "skin": skin.tolist(),
-                "boundary": np.flatnonzero(boundary).tolist(), "inner": np.round(inner, 6).ravel().tolist(),
-                "names": list(rig.names), "regions": self.regions(), "settings": self.settings.to_json(),
-                "motions": self.motions(),
-                "files": self.files()}
+                "face_part": rig.face_part.tolist(), "parts": list(rig.part_names),
+                "skin": rig.vertices_of_part(rig.skin_part).tolist(), "boundary": np.flatnonzero(boundary).tolist(),
+                "inner": np.round(inner, 6).ravel().tolist(), "names": list(rig.names), "regions": self.regions()}
+
+    def character_json(self) -> dict:
+        """The page's start: :attr:`_geometry`, the settings, the motions and the saved files."""
+        return {**self._geometry, "settings": self.settings.to_json(), "motions": self.motions(), "files": self.files()}
 
     #: Named regions of an ARKit rig: the vertices its shapes of that region move (each at
     #: more than a third of the most any of them moves a vertex).

@@ -235,7 +235,11 @@ _COMMANDS = {"assets": _cmd_assets, "info": _cmd_info, "preview": _cmd_preview, 
 def _files(args) -> tuple[dict, dict, tuple[str, ...]]:
     """A command's input files and output files, each by the flag that names it, and the
     inputs that may be folders (of images)."""
+    from pipeline._character import CHARACTERS
+
     a, cmd = args, args.command
+    character = getattr(a, "character", None)  # a file, unless a built-in character's name
+    character = Path(character) if character is not None and character not in CHARACTERS else None
     if cmd == "track":
         return {"VIDEO": a.video}, {"-o": a.output, "--overlay": a.overlay}, ("VIDEO",)
     if cmd == "solve":
@@ -249,7 +253,6 @@ def _files(args) -> tuple[dict, dict, tuple[str, ...]]:
         return ({"--target": a.target, "--rig": a.rig, "--correspondences": a.correspondences},
                 {"-o": a.output, "--preview": a.preview}, ())
     if cmd == "animate":
-        character = Path(a.character) if a.character and a.character != "canonical-face" else None
         report = a.report if a.report is not None else a.output.with_suffix(".report.json")
         return ({"VIDEO": a.video, "--character": character, "--beta": a.beta if isinstance(a.beta, Path) else None,
                  "--physics": a.physics_file},
@@ -257,7 +260,6 @@ def _files(args) -> tuple[dict, dict, tuple[str, ...]]:
     if cmd == "preview":
         return {"--rig": a.rig}, {"-o": a.output}, ()
     if cmd == "studio":
-        character = Path(a.character) if a.character and a.character != "canonical-face" else None
         # (--physics is read and saved to from the page: never taken back when the app stops)
         return {"--character": character, "--video": a.video, "--physics": a.physics}, {}, ()
     if cmd == "jiggle":

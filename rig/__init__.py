@@ -24,7 +24,7 @@ from rig._physics import PhysicsLayer
 from rig._physics_file import PhysicsSettings, read_physics, settings_from_json, write_physics
 from rig._physrig import PhysicalRigging, beta_map
 from rig._rig import LandmarkEmbedding, Rig, arkit_names, part_material
-from rig._secondary import SecondaryMotion, face_boundary
+from rig._secondary import SecondaryMotion, face_boundary, paint_boundary
 from rig._shapes import belly, icosphere
 from rig._solve import (
     OnlineSolver,
@@ -68,6 +68,7 @@ __all__ = [
     "write_physics",
     "Rig",
     "SecondaryMotion",
+    "paint_boundary",
     "SpringIntegrator",
     "SpringModel",
     "SpringState",

@@ -22,7 +22,7 @@ from physrig.files import DATA_ERRORS
 from physrig.io import atomic_output
 from rig._gltf_check import check_gltf
 from rig._mesh import vertex_normals
-from rig._obj import MAX_BYTES
+from rig._obj import check_file_size
 from rig._rig import LandmarkEmbedding, Rig, part_material
 
 _GLB_MAGIC = 0x46546C67
@@ -330,9 +330,7 @@ def read_glb(path: str | Path) -> Rig:
     if not path.is_file():
         raise InputNotFoundError(f"GLB file not found: {path}")
     source = str(path)
-    if path.stat().st_size > MAX_BYTES:
-        raise MeshFormatError(f"{path} is {path.stat().st_size >> 20} MB, more than the {MAX_BYTES >> 20} MB physrig "
-                              "reads as a mesh; decimate it first")
+    check_file_size(path)
     gltf, binary = _parse_glb(path.read_bytes(), source)
     check_gltf(gltf, binary, source)
     try:

@@ -91,14 +91,19 @@ def parse_obj(text: str, source: str = "OBJ") -> ObjData:
     return ObjData(V, F, groups, face_group)
 
 
+def check_file_size(path: Path) -> None:
+    """Refuse a mesh file over :data:`MAX_BYTES` before reading it."""
+    if path.stat().st_size > MAX_BYTES:
+        raise MeshFormatError(f"{path} is {path.stat().st_size >> 20} MB, more than the {MAX_BYTES >> 20} MB physrig "
+                              "reads as a mesh; decimate it first")
+
+
 def read_obj(path: str | Path) -> ObjData:
     """Read an OBJ file; see :func:`parse_obj`."""
     path = Path(path)
     if not path.is_file():
         raise InputNotFoundError(f"mesh file not found: {path}")
-    if path.stat().st_size > MAX_BYTES:
-        raise MeshFormatError(f"{path} is {path.stat().st_size >> 20} MB, more than the {MAX_BYTES >> 20} MB physrig "
-                              "reads as a mesh; decimate it first")
+    check_file_size(path)
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:

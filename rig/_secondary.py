@@ -64,6 +64,18 @@ def face_boundary(mesh: TetMesh, F: np.ndarray, thin: float = 0.5, flat: float =
     return mask
 
 
+def paint_boundary(mesh: TetMesh, boundary: np.ndarray, fixed=None, free=None) -> np.ndarray:
+    """``boundary`` (N,) bool edited in place by painted surface vertices (a physics file's):
+    a ``fixed`` vertex's whole column of nodes is held, a ``free`` one's column but the
+    innermost layer (which rests on the skull or the body) let go. Returns it."""
+    column = np.arange(mesh.layer.max() + 1)[:, None] * mesh.n_surface  # a vertex's nodes, surface inward
+    if free is not None and len(free):
+        boundary[(column[:-1] + np.asarray(free)).ravel()] = False
+    if fixed is not None and len(fixed):
+        boundary[(column + np.asarray(fixed)).ravel()] = True
+    return boundary
+
+
 def _apply(pose: np.ndarray, X: np.ndarray) -> np.ndarray:
     return X @ pose[:3, :3].T + pose[:3, 3]
 
@@ -124,11 +136,7 @@ class SecondaryMotion:
         mesh = extrude_shell(V, F, thickness, layers)
         if boundary is None:
             boundary = face_boundary(mesh, F, flat=flat, shapes=shapes)
-        column = np.arange(mesh.layer.max() + 1)[:, None] * mesh.n_surface  # a vertex's nodes, surface to skull
-        if free is not None and len(free):
-            boundary[(column[:-1] + np.asarray(free)).ravel()] = False
-        if fixed is not None and len(fixed):
-            boundary[(column + np.asarray(fixed)).ravel()] = True
+        paint_boundary(mesh, boundary, fixed, free)
         model = build_spring_model(mesh, density, 1.0 if stiffness is None else stiffness,
                                    0.0 if damping is None else damping, boundary, kind=kind)
         if weights == "fem":

@@ -49,6 +49,25 @@ def assert_clean_failure(proc: subprocess.CompletedProcess, match: str) -> None:
     assert re.search(match, lines[0]), lines[0]
 
 
+#: Everything `physrig assets` and the first runs build into the cache but the stage cache.
+BUILT = ("face_landmarker", "rig", "embeddings", "modes")
+
+
+def cache_home_with_assets(home: Path, names=("rig", "face_landmarker"), copy: bool = False) -> Path:
+    """A fresh cache home holding the built assets ``names`` (its stage cache starts empty):
+    links to this machine's, or copies (``copy``) a test may damage or mount read-only."""
+    import shutil
+
+    from physrig.paths import cache_home
+
+    home.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        source = cache_home() / name
+        if source.is_dir() and not (home / name).exists():
+            shutil.copytree(source, home / name) if copy else os.symlink(source, home / name)
+    return home
+
+
 REPO = Path(__file__).resolve().parents[1]
 #: Real facial performances (../shared/footage, beside the repository here and in CI).
 FOOTAGE = REPO.parent / "shared" / "footage"

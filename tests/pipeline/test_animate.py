@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.conftest import REPO, assert_clean_failure
+from tests.conftest import REPO, assert_clean_failure, cache_home_with_assets
 
 FPS = 30.0
 
@@ -54,7 +54,7 @@ def animated(clip, tmp_path_factory):
     out = tmp_path_factory.mktemp("animate")
     home = out / "home"
     env = {"PHYSRIG_HOME": str(home)}
-    _link_assets(home)
+    cache_home_with_assets(home)
     args = ("animate", clip / "with_audio.mp4", "-o", out / "out.mp4", "--csv", out / "w.csv", "--csv-fps", "source",
             "--glb", out / "a.glb", "--pc2", out / "a.pc2")
     first = run_physrig(*args, env=env)
@@ -63,16 +63,6 @@ def animated(clip, tmp_path_factory):
     again = run_physrig("animate", clip / "with_audio.mp4", "-o", out / "beta3.mp4", "--beta", "3", env=env)
     assert again.returncode == 0, again.stderr
     return out, report, json.loads((out / "beta3.report.json").read_text()), env
-
-
-def _link_assets(home):
-    """A fresh cache home that shares the built assets (its animate cache starts empty)."""
-    from physrig.paths import cache_home
-
-    home.mkdir(parents=True, exist_ok=True)
-    for name in ("rig", "face_landmarker"):
-        if not (home / name).exists():
-            os.symlink(cache_home() / name, home / name)
 
 
 def test_animate_recovers_the_weights(clip, animated, default_rig):
@@ -196,7 +186,7 @@ def test_ctrl_c_leaves_no_output_and_a_trustworthy_cache(clip, tmp_path):
     """SIGINT mid-run: exit 130, no output or temporary file, no cache entry; then the same
     command runs to the end."""
     home = tmp_path / "home"
-    _link_assets(home)
+    cache_home_with_assets(home)
     env = dict(os.environ, PHYSRIG_HOME=str(home))
     cmd = [sys.executable, "-m", "pipeline", "animate", str(clip / "video.mp4"), "-o", str(tmp_path / "out.mp4"),
            "--pc2", str(tmp_path / "a.pc2")]

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from tests.conftest import BUILT, cache_home_with_assets
 from tests.pipeline.hostile import (build_assets, copy_of, fifo, folder, glb_edit, npz_edit, pickled,
                                     readonly_bind, run_cli, snapshot, text, tmpfs, assert_one_line)
 
@@ -324,17 +325,6 @@ def test_hostile_input(case, assets, tmp_path, capfd, monkeypatch):
 # ---------------------------------------------------------------- the machine around the command
 
 
-def _home_copy(dst):
-    """A cache directory with the built assets (the models, the default head and its embedding)."""
-    from physrig.paths import cache_home
-
-    dst.mkdir()
-    for name in ("face_landmarker", "rig", "embeddings", "modes"):
-        if (cache_home() / name).is_dir():
-            shutil.copytree(cache_home() / name, dst / name)
-    return dst
-
-
 def _run_case(case: Case, assets, tmp_path, capfd, monkeypatch, env=None, extra=()):
     work = tmp_path / "w"
     argv = _prepare(case, assets, work)
@@ -364,7 +354,7 @@ def test_cache_home_under_proc(assets, tmp_path, capfd, monkeypatch):
 
 
 def test_cache_folder_replaced_by_a_file_runs_without_cache(assets, tmp_path, capfd, monkeypatch):
-    home = _home_copy(tmp_path / "home")
+    home = cache_home_with_assets(tmp_path / "home", BUILT, copy=True)
     (home / "animate").write_text("not a folder")
     _run_case(Case("cache-file", ANIMATE_SMALL, "stage cache .* cannot be written", code=0,
                    expect=("out/a.mp4", "out/a.report.json")), assets, tmp_path, capfd, monkeypatch,
@@ -372,7 +362,7 @@ def test_cache_folder_replaced_by_a_file_runs_without_cache(assets, tmp_path, ca
 
 
 def test_read_only_cache_home_runs_without_cache(assets, tmp_path, capfd, monkeypatch):
-    home = _home_copy(tmp_path / "home")
+    home = cache_home_with_assets(tmp_path / "home", BUILT, copy=True)
     with readonly_bind(home, tmp_path / "ro_home") as ro:
         _run_case(Case("home-ro", ANIMATE_SMALL, "stage cache .* cannot be written", code=0,
                        expect=("out/a.mp4", "out/a.report.json")), assets, tmp_path, capfd, monkeypatch,
@@ -380,7 +370,7 @@ def test_read_only_cache_home_runs_without_cache(assets, tmp_path, capfd, monkey
 
 
 def test_truncated_cached_model(assets, tmp_path, capfd, monkeypatch):
-    home = _home_copy(tmp_path / "home")
+    home = cache_home_with_assets(tmp_path / "home", BUILT, copy=True)
     model = home / "face_landmarker" / "face_landmarks_detector.onnx"
     model.write_bytes(model.read_bytes()[:5000])
     _run_case(Case("onnx-cut", ["track", "clip.mp4", "-o", "out/t.npz"], r"model .* is damaged.*assets --force"),

@@ -5,7 +5,6 @@ says what happened, and a killed run's cache partials are removed by the next ru
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from physrig.io import partial_path, partial_target
+from tests.conftest import BUILT, cache_home_with_assets
 
 
 def _children(pid: int) -> list[int]:
@@ -31,17 +31,6 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _home(tmp_path):
-    from physrig.paths import cache_home
-
-    home = tmp_path / "home"
-    home.mkdir()
-    for name in ("face_landmarker", "rig", "embeddings", "modes"):
-        if (cache_home() / name).is_dir():
-            shutil.copytree(cache_home() / name, home / name)
-    return home
-
-
 def _animate(video, out: Path, home: Path, *extra) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "pipeline", "animate", str(video), "-o", str(out / "a.mp4"),
                              "--csv", str(out / "a.csv"), "--glb", str(out / "a.glb"), "--pc2", str(out / "a.pc2"),
@@ -54,7 +43,7 @@ def _animate(video, out: Path, home: Path, *extra) -> subprocess.Popen:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 @pytest.mark.parametrize("after", [3.0, 10.0], ids=["3s", "10s"])
 def test_stopped_animate_leaves_nothing(footage, tmp_path, target, sig, after):
-    home, out = _home(tmp_path), tmp_path / "out"
+    home, out = cache_home_with_assets(tmp_path / "home", BUILT, copy=True), tmp_path / "out"
     proc = _animate(footage / "d6.mp4", out, home)  # 34 s of real footage: still running at 10 s
     time.sleep(after)
     assert proc.poll() is None, proc.communicate()
