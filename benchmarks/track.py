@@ -49,6 +49,20 @@ def mediapipe_python() -> Path:
     return py
 
 
+def task_bundle() -> Path:
+    """MediaPipe's face_landmarker.task, rebuilt from the verified members physrig's assets hold."""
+    sys.path.insert(0, str(REPO)) if str(REPO) not in sys.path else None
+    from pipeline import ensure_assets
+
+    models = ensure_assets()["face_landmarker"]
+    task = Path(tempfile.mkdtemp()) / "face_landmarker.task"
+    with zipfile.ZipFile(task, "w") as z:
+        for name in ("face_detector.tflite", "face_landmarks_detector.tflite", "face_blendshapes.tflite",
+                     "geometry_pipeline_metadata_landmarks.binarypb"):
+            z.write(models / name, name)
+    return task
+
+
 def run_mediapipe(py: Path, task: Path, frames: np.ndarray, mode: str, fps: float = 30.0):
     with tempfile.TemporaryDirectory() as d:
         np.save(Path(d) / "f.npy", frames)
@@ -70,12 +84,7 @@ def main() -> None:
     from tracking import FaceDetector, FaceTracker, FaceTrackerOptions, LandmarkModel
 
     models = ensure_assets()["face_landmarker"]
-    task_dir = Path(tempfile.mkdtemp())
-    task = task_dir / "face_landmarker.task"
-    with zipfile.ZipFile(task, "w") as z:  # the bundle, rebuilt from the verified members
-        for name in ("face_detector.tflite", "face_landmarks_detector.tflite", "face_blendshapes.tflite",
-                     "geometry_pipeline_metadata_landmarks.binarypb"):
-            z.write(models / name, name)
+    task = task_bundle()
     py = mediapipe_python()
     img = data.astronaut()
     print(f"tracking benchmark: 640x480 frames, {os.cpu_count()} cores")
