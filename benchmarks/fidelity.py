@@ -150,13 +150,16 @@ def print_clip(r: dict) -> None:
 def neutral_check(py, task, work: Path) -> None:
     """MediaPipe on the default head rendered as ``physrig animate`` renders it: neutral,
     and with the rig's eyeBlinkLeft alone (which side MediaPipe names)."""
+    from pipeline._animate import RENDER_MARGIN
     from pipeline._embed import default_embedded_rig
     from render import FaceRenderer, RenderOptions
+    from rig import face_paint
 
     rig = default_embedded_rig()
     stills = []
-    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names),
-                      RenderOptions(640, 480, shading="fast"), depth=False) as fr:
+    options = RenderOptions(640, 480, shading="fast", margin=RENDER_MARGIN, trim_neck=True)  # as animate renders
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names), options, depth=False,
+                      paint=face_paint(rig)) as fr:
         for shape in (None, "eyeBlinkLeft", "mouthSmileLeft"):
             V = rig.neutral if shape is None else rig.neutral + rig.deltas[rig.names.index(shape)]
             stills.append(fr.render(V).color)
@@ -173,7 +176,7 @@ def neutral_check(py, task, work: Path) -> None:
 def synthetic(seeds: list[int], seconds: float, work: Path) -> None:
     from rig import load_performance
 
-    errors, truths, rots = [], [], []
+    errors, rots = [], []
     for seed in seeds:
         d = work / f"synth{seed}"
         physrig("synth", "-o", d, "--seconds", seconds, "--random-state", seed)

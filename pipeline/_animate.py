@@ -27,6 +27,9 @@ from physrig import InputNotFoundError, PhysrigError, UsageError, __version__
 LAYOUTS = ("side-by-side", "render")
 #: The composite is at most this tall (a 4K input is shown scaled down).
 MAX_HEIGHT = 720
+#: How much larger than the (trimmed) head the render's view is: with a 25-degree field of
+#: view, the crown to the chin fills about 70% of the panel's height.
+RENDER_MARGIN = 1.1
 #: The suffixes of a per-vertex β map.
 BETA_MAPS = (".json", ".npy")
 
@@ -167,7 +170,7 @@ class AnimateRun:
         from pipeline._embed import EMBEDDING_RECIPE, default_embedded_rig
         from pipeline._present import PresentSpec
         from render import RenderOptions, even_size, has_audio
-        from rig import OnlineSolver, PhysicsLayer, primitive_vertices
+        from rig import OnlineSolver, PhysicsLayer, face_paint, primitive_vertices
         from tracking import TRACKER_REVISION, FaceTrackerOptions, VideoSource
 
         c = self.config
@@ -195,9 +198,13 @@ class AnimateRun:
         self.video_target = partial_path(c.output, "video") if self.audio else c.output
         self.start = c.start or 0.0
         ch = self.character
-        self.spec = PresentSpec(ch.neutral, ch.faces, ch.face_part, list(ch.part_names),
-                                RenderOptions(render_w, render_h, samples=c.samples, shading="fast"), c.layout,
-                                (out_w, out_h), self.fps, self.video_target, c.pc2, primitive_vertices(ch), self.start)
+        # The head framed closely (crown to chin about two thirds of the panel), the neck's
+        # ragged end cut straight, lips and brows painted where the character says where.
+        options = RenderOptions(render_w, render_h, samples=c.samples, shading="fast", margin=RENDER_MARGIN,
+                                trim_neck=True)
+        self.spec = PresentSpec(ch.neutral, ch.faces, ch.face_part, list(ch.part_names), options, c.layout,
+                                (out_w, out_h), self.fps, self.video_target, c.pc2, primitive_vertices(ch), self.start,
+                                face_paint(ch))
         if child is not None:
             child.start(self.spec)
         with _stage("simulate"):

@@ -49,7 +49,8 @@ class PresentSpec:
     ``neutral``, ``faces``, ``face_part``, ``part_names``: the character; ``options``: the
     render's RenderOptions; ``layout``: "side-by-side" or "render"; ``size``: the output
     frame (width, height); ``video``: the MP4 to write; ``pc2`` and ``order``: the point
-    cache and its vertex order (GLB/Blender); ``start``: seconds added to the time label.
+    cache and its vertex order (GLB/Blender); ``start``: seconds added to the time label;
+    ``paint``: the skin's lips and brows (:func:`rig.face_paint`), None for none.
     """
 
     neutral: np.ndarray
@@ -64,6 +65,7 @@ class PresentSpec:
     pc2: Path | None
     order: np.ndarray
     start: float = 0.0
+    paint: np.ndarray | None = None
 
     @property
     def panel_shape(self) -> tuple[int, int, int] | None:
@@ -118,11 +120,11 @@ class Presenter:
         self._writers: dict = {}
 
     def open_render(self) -> None:
-        from render import FaceRenderer, frame_camera
+        from render import FaceRenderer
 
         s = self.spec
-        camera = frame_camera(s.neutral, s.options)
-        self._renderer = FaceRenderer(s.neutral, s.faces, s.face_part, s.part_names, s.options, camera, depth=False)
+        self._renderer = FaceRenderer(s.neutral, s.faces, s.face_part, s.part_names, s.options, depth=False,
+                                      paint=s.paint)
 
     def render(self, shot: Shot) -> np.ndarray:
         """The output frame (height, width, 3) uint8 of ``shot``."""

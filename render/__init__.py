@@ -3,7 +3,7 @@ and audio muxing."""
 
 from render._composite import draw_landmarks, draw_nodes
 from render._gl import choose_platform
-from render._renderer import Camera, FaceRenderer, RenderOptions, RenderResult, frame_camera, iris_texture
+from render._renderer import Camera, FaceRenderer, RenderOptions, RenderResult, frame_camera
 from render._video import Mp4Writer, even_size, has_audio, mux_audio
 
 __all__ = [
@@ -18,6 +18,5 @@ __all__ = [
     "even_size",
     "frame_camera",
     "has_audio",
-    "iris_texture",
     "mux_audio",
 ]

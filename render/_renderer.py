@@ -14,6 +14,7 @@ import numpy as np
 
 from physrig import GLPlatformError, UsageError
 from render import _gl
+from render._trim import clip_below, neck_cut
 
 @dataclass(frozen=True)
 class RenderOptions:
@@ -37,6 +38,9 @@ class RenderOptions:
         How much larger than the head the framed view is (1 = touching the edges).
     background : tuple of float
         Background colour, RGB in [0, 1].
+    trim_neck : bool
+        Cut a head that ends in a ragged neck boundary along a straight line just above it
+        (:mod:`render._trim`), for display; the camera frames the trimmed head.
     """
 
     width: int = 640
@@ -46,6 +50,7 @@ class RenderOptions:
     yfov_deg: float = 25.0
     margin: float = 1.25
     background: tuple[float, float, float] = (0.16, 0.17, 0.20)
+    trim_neck: bool = False
 
     def __post_init__(self) -> None:
         if self.width < 16 or self.height < 16 or self.width > 8192 or self.height > 8192:
@@ -131,36 +136,6 @@ def frame_camera(V: np.ndarray, options: RenderOptions) -> Camera:
     return Camera(yfov, options.width, options.height, pose)
 
 
-def iris_texture(size: int = 256) -> np.ndarray:
-    """An eye texture for a front planar projection: sclera, iris, pupil (uint8 RGB, (size, size, 3)).
-
-    The iris spans radius 0.25 of the texture (about half the eyeball's radius, as in a
-    human eye: iris 12 mm across, eyeball 24 mm).
-    """
-    y, x = np.mgrid[0:size, 0:size]
-    r = np.hypot(x - size / 2 + 0.5, y - size / 2 + 0.5) / size
-    theta = np.arctan2(y - size / 2, x - size / 2)
-    img = np.empty((size, size, 3))
-    img[:] = (0.93, 0.91, 0.88)
-    iris = r < 0.25
-    streaks = 0.85 + 0.15 * np.cos(theta * 37) * np.cos(theta * 11)
-    shade = (0.30 + 0.25 * (r / 0.25)) * streaks
-    img[iris] = np.stack([0.45 * shade, 0.30 * shade, 0.16 * shade], axis=-1)[iris]
-    img[(r > 0.23) & iris] *= 0.5  # limbal ring
-    img[r < 0.10] = (0.02, 0.02, 0.02)
-    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
-
-
-def _eye_texcoords(V: np.ndarray) -> np.ndarray:
-    """Front planar UVs of an eyeball's vertices (the back maps to a sclera corner)."""
-    centre = V.mean(axis=0)
-    local = V - centre
-    radius = np.linalg.norm(local, axis=1).max()
-    uv = np.stack([0.5 + local[:, 0] / (2 * radius), 0.5 - local[:, 1] / (2 * radius)], axis=1)
-    uv[local[:, 2] < 0] = (0.02, 0.02)
-    return uv
-
-
 @dataclass(frozen=True)
 class RenderResult:
     """One rendered frame.
@@ -196,11 +171,14 @@ class FaceRenderer:
     depth : bool
         Read the depth buffer back too (``RenderResult.depth``); False saves its readback
         where only the picture is wanted (under EGL; OSMesa always reads both).
+    paint : ndarray, (n, 3), optional
+        Per-vertex multipliers of the parts' base colours (lips and brows,
+        :func:`rig.face_paint`).
     """
 
     def __init__(self, rest, faces, face_part, part_names, options: RenderOptions = RenderOptions(),
-                 camera: Camera | None = None, depth: bool = True):
-        from rig import VertexNormals, part_material
+                 camera: Camera | None = None, depth: bool = True, paint: np.ndarray | None = None):
+        from rig import VertexNormals, eye_texcoords, iris_texture, part_material
 
         ext = _gl.load()
         self.platform = _gl.choose_platform()
@@ -208,34 +186,44 @@ class FaceRenderer:
         self._ext = ext
         self.options = options
         self.faces = np.asarray(faces, dtype=np.int64)
-        self.camera = camera or frame_camera(np.asarray(rest, dtype=np.float64), options)
         rest = np.asarray(rest, dtype=np.float64)
+        cut = neck_cut(rest, self.faces) if options.trim_neck else None
+        shown = rest if cut is None else rest[rest[:, 1] >= cut]
+        self.camera = camera or frame_camera(shown, options)
         self._vertex_normals = VertexNormals(self.faces, len(rest))
         normals, _ = self._vertex_normals(rest)
-        self._parts: list[tuple[np.ndarray, object]] = []
+        self._parts: list[tuple[_PartVertices, object]] = []
         primitives = []
         for k, part in enumerate(part_names):
             tris = self.faces[np.asarray(face_part) == k]
-            if len(tris) == 0:
+            if cut is not None and len(tris):
+                a, b, t, local = clip_below(rest, tris, cut)
+                where = _PartVertices(a, b, t)
+            else:
+                ids = np.unique(tris)
+                local, where = np.searchsorted(ids, tris), _PartVertices(ids)
+            if len(local) == 0:
                 continue
-            ids = np.unique(tris)
-            local = np.searchsorted(ids, tris)
             color, rough = part_material(part)
             texcoord, texture = None, None
             if part.startswith("eye"):
-                texcoord = _eye_texcoords(rest[ids])
+                texcoord = eye_texcoords(where.of(rest))
                 texture = pr.Texture(source=iris_texture(), source_channels="RGB")
             material = pr.MetallicRoughnessMaterial(
                 baseColorFactor=(*color, 1.0), metallicFactor=0.0, roughnessFactor=rough,
                 baseColorTexture=texture,
             )
+            colors = None if paint is None else where.of(np.asarray(paint, dtype=np.float64))
+            if colors is not None and np.allclose(colors, 1.0):
+                colors = None
             prim = pr.Primitive(
-                positions=rest[ids].astype(np.float32), normals=normals[ids].astype(np.float32),
+                positions=where.of(rest).astype(np.float32), normals=where.of(normals).astype(np.float32),
                 texcoord_0=None if texcoord is None else texcoord.astype(np.float32),
+                color_0=None if colors is None else np.hstack([colors, np.ones((len(colors), 1))]).astype(np.float32),
                 indices=local.astype(np.uint32), material=material, mode=4,
             )
             primitives.append(prim)
-            self._parts.append((ids, prim))
+            self._parts.append((where, prim))
         self._scene = ext.Scene(bg_color=(*options.background, 1.0), ambient_light=(0.12, 0.12, 0.12))
         self._node = self._scene.add(pr.Mesh(primitives=primitives))
         cam = pr.PerspectiveCamera(yfov=self.camera.yfov, aspectRatio=options.width / options.height, znear=0.05, zfar=10.0)
@@ -283,12 +271,12 @@ class FaceRenderer:
         normals, _ = self._vertex_normals(V)
         if self._uploaded:
             self._renderer.make_current()
-            for ids, prim in self._parts:
-                self._ext.update_vertices(prim, V[ids], normals[ids])
+            for where, prim in self._parts:
+                self._ext.update_vertices(prim, where.of(V), where.of(normals))
         else:  # the first render uploads the buffers
-            for ids, prim in self._parts:
-                prim.positions = V[ids].astype(np.float32)
-                prim.normals = normals[ids].astype(np.float32)
+            for where, prim in self._parts:
+                prim.positions = where.of(V).astype(np.float32)
+                prim.normals = where.of(normals).astype(np.float32)
         color, depth = self._renderer.render(self._scene)
         self._uploaded = True
         return RenderResult(np.ascontiguousarray(color[..., :3]), depth)
@@ -303,6 +291,23 @@ class FaceRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _PartVertices:
+    """Where a part's drawn vertices come from: rig vertices ``a``, or points at fraction
+    ``t`` along the edges from ``a`` to ``b`` where the neck was cut."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray | None = None, t: np.ndarray | None = None):
+        self.a = a
+        clipped = b is not None and t is not None and bool((t > 0).any())
+        self.b, self.t = (b, t[:, None]) if clipped else (None, None)
+
+    def of(self, V: np.ndarray) -> np.ndarray:
+        """The drawn vertices' values given the rig's per-vertex values ``V`` (n, 3)."""
+        if self.b is None:
+            return V[self.a]
+        Va = V[self.a]
+        return Va + self.t * (V[self.b] - Va)
 
 
 def _look_from(direction: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ Rooms: ``_mesh``, ``_obj``, ``_gltf``, ``_npz`` and ``_files`` (meshes and their
 ``_makehuman`` (the default head); ``_fit`` and ``_solve`` (landmarks to pose and weights);
 ``_warp``, ``_correspondence``, ``_transfer`` and ``_cloning`` (expression cloning);
 ``_tetra``, ``_spring``, ``_secondary``, ``_physrig``, ``_physics`` and ``_physics_file`` (the physics);
-``_closest`` and ``_shapes`` (closest points, built-in shapes).
+``_closest`` and ``_shapes`` (closest points, built-in shapes); ``_paint`` (lips and brows).
 """
 
 from rig._closest import closest_points
@@ -19,6 +19,7 @@ from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, writ
 from rig._makehuman import build_head_rig, parse_target
 from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
+from rig._paint import eye_texcoords, face_paint, iris_texture
 from rig._modes import natural, tune
 from rig._physics import PhysicsLayer
 from rig._physics_file import PhysicsSettings, read_physics, settings_from_json, write_physics
@@ -89,6 +90,9 @@ __all__ = [
     "clone_rig",
     "closest_points",
     "enclosed_volume",
+    "eye_texcoords",
+    "face_paint",
+    "iris_texture",
     "estimate_focal",
     "eye_rotations",
     "extrude_shell",

@@ -23,6 +23,7 @@ from physrig.io import atomic_output
 from rig._gltf_check import check_gltf
 from rig._mesh import vertex_normals
 from rig._obj import check_file_size
+from rig._paint import eye_texcoords, face_paint, iris_texture
 from rig._rig import LandmarkEmbedding, Rig, part_material
 
 _GLB_MAGIC = 0x46546C67
@@ -68,8 +69,26 @@ class _BinBuilder:
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
+    def add_bytes(self, raw: bytes) -> int:
+        """A buffer view of ``raw`` (an image); returns the view's index."""
+        self.views.append({"buffer": 0, "byteOffset": self.offset, "byteLength": len(raw)})
+        pad = (-len(raw)) % 4
+        self.chunks.append(raw + b"\0" * pad)
+        self.offset += len(raw) + pad
+        return len(self.views) - 1
+
     def blob(self) -> bytes:
         return b"".join(self.chunks)
+
+
+def _png(image: np.ndarray) -> bytes:
+    import io
+
+    from PIL import Image
+
+    out = io.BytesIO()
+    Image.fromarray(image).save(out, format="PNG")
+    return out.getvalue()
 
 
 def _glb_bytes(gltf: dict, binary: bytes) -> bytes:
@@ -150,7 +169,8 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | Non
     """
     bins = _BinBuilder()
     normals, _ = vertex_normals(rig.neutral, rig.faces)
-    primitives, materials = [], []
+    paint = face_paint(rig)
+    primitives, materials, textures = [], [], {}
     for k, part in enumerate(rig.part_names):
         tris = rig.faces[rig.face_part == k]
         if len(tris) == 0:
@@ -162,6 +182,14 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | Non
             "NORMAL": bins.add(normals[ids].astype(np.float32), "VEC3", _ARRAY_BUFFER),
             _VERTEX_ID: bins.add(ids.astype(np.float32), "SCALAR", _ARRAY_BUFFER),
         }
+        if paint is not None and not np.allclose(paint[ids], 1.0):  # lips and brows on the skin
+            attributes["COLOR_0"] = bins.add(paint[ids].astype(np.float32), "VEC3", _ARRAY_BUFFER)
+        eye = part.startswith("eye")
+        if eye:  # sclera, iris and pupil, as the renderer draws them
+            attributes["TEXCOORD_0"] = bins.add(eye_texcoords(rig.neutral[ids]).astype(np.float32), "VEC2",
+                                                _ARRAY_BUFFER)
+            if "iris" not in textures:
+                textures["iris"] = bins.add_bytes(_png(iris_texture()))
         targets = [
             {"POSITION": bins.add(rig.deltas[i, ids].astype(np.float32), "VEC3", _ARRAY_BUFFER, minmax=True)}
             for i in range(len(rig.names))
@@ -177,11 +205,10 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | Non
             prim["targets"] = targets
         primitives.append(prim)
         color, roughness = part_material(part)
-        materials.append({
-            "name": part,
-            "pbrMetallicRoughness": {"baseColorFactor": [*color, 1.0], "metallicFactor": 0.0,
-                                     "roughnessFactor": roughness},
-        })
+        pbr = {"baseColorFactor": [*color, 1.0], "metallicFactor": 0.0, "roughnessFactor": roughness}
+        if eye:
+            pbr["baseColorTexture"] = {"index": 0}
+        materials.append({"name": part, "pbrMetallicRoughness": pbr})
     mesh = {"name": name, "primitives": primitives, "extras": {"targetNames": list(rig.names)}}
     if rig.embedding is not None:
         mesh["extras"][_LANDMARKS] = _embedding_extras(rig)
@@ -203,6 +230,10 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | Non
         "buffers": [{"byteLength": len(binary)}],
         **extra,
     }
+    if textures:
+        gltf["images"] = [{"bufferView": textures["iris"], "mimeType": "image/png", "name": "iris"}]
+        gltf["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}]
+        gltf["textures"] = [{"sampler": 0, "source": 0}]
     return gltf, binary
 
 

@@ -102,6 +102,39 @@ def main() -> None:
                     "skin_luminance": float(flum[fy - 1:fy + 2, fx - 1:fx + 2].mean()),
                 }
             out[name] = entry
+    # animate's render: the neck cut straight (the clipped mesh is what GL draws), lips and
+    # brows painted from the landmark embedding.
+    from pipeline import ensure_embedding
+    from render._trim import clip_below, neck_cut
+    from rig import face_paint
+
+    paint = face_paint(ensure_embedding(rig))
+    pose = head_turn(30, 30.0, 20.0)[7]
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names,
+                      RenderOptions(w, h, shading="fast", trim_neck=True), paint=paint) as r:
+        res = r.render(rig.neutral, pose)
+        cam = r.camera
+    a, b, t, local = clip_below(rig.neutral, rig.faces, neck_cut(rig.neutral, rig.faces))
+    P = rig.neutral[a] + t[:, None] * (rig.neutral[b] - rig.neutral[a])
+    gl_mask = res.depth > 0
+    cv_mask = rasterize(cam.project(P @ pose[:3, :3].T + pose[:3, 3])[0], local, w, h)
+    whole = rasterize(cam.project(rig.neutral @ pose[:3, :3].T + pose[:3, 3])[0], rig.faces, w, h)
+
+    def colour_at(ids):
+        uv, depth = cam.project(rig.neutral[ids] @ pose[:3, :3].T + pose[:3, 3])
+        x, y = uv.astype(int).T
+        seen = np.abs(res.depth[y, x] - depth) < 0.002  # not hidden behind another surface
+        return res.color[y[seen], x[seen]].astype(float).mean(axis=0)
+
+    skin = rig.vertices_of_part("skin")
+    cheek = skin[(np.abs(np.abs(rig.neutral[skin, 0]) - 0.04) < 0.006) & (np.abs(rig.neutral[skin, 1] + 0.02) < 0.006)]
+    lips = np.nonzero(paint[:, 0] - paint[:, 1] > 0.15)[0]
+    brows = np.nonzero(paint.max(axis=1) < 0.3)[0]
+    out["trimmed"] = {"iou": float((gl_mask & cv_mask).sum() / (gl_mask | cv_mask).sum()),
+                      "removed_pixels": int((whole & ~gl_mask).sum()),
+                      "lowest_drawn_y": float(P[:, 1].min()), "cut": float(neck_cut(rig.neutral, rig.faces)),
+                      "skin": colour_at(cheek).tolist(), "lips": colour_at(lips).tolist(),
+                      "brows": colour_at(brows).tolist()}
     # Anti-aliasing: pixels drawn with background depth but not background colour are
     # partial coverage, which only multisampling produces.
     out["aa_blended"] = {}

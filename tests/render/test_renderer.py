@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from tests.conftest import REPO
@@ -99,3 +100,18 @@ def test_per_vertex_lighting_draws_the_per_pixel_picture(probe):
     # The eyes stay lit per pixel: their glints (the brightest pixel of each eye) are kept.
     for per_vertex, per_pixel in m["eye_glints"]:
         assert abs(per_vertex - per_pixel) <= 6
+
+
+def test_animates_render_cuts_the_neck_straight_and_paints_lips_and_brows(probe):
+    m = probe["trimmed"]
+    # GL draws the clipped mesh (against OpenCV filling its triangles), whose lowest point
+    # is the cut; the ragged end's pixels are gone.
+    assert m["iou"] > 0.97
+    assert m["lowest_drawn_y"] >= m["cut"] - 1e-9
+    assert m["removed_pixels"] > 500
+    # Lips redder than the cheek (green to red lower by 0.05 at least), brows dark (under
+    # 60% of the cheek's luminance).
+    skin, lips, brows = (np.asarray(m[k]) for k in ("skin", "lips", "brows"))
+    assert lips[1] / lips[0] < skin[1] / skin[0] - 0.05
+    lum = np.array([0.299, 0.587, 0.114])
+    assert brows @ lum < 0.6 * (skin @ lum)

@@ -1,0 +1,107 @@
+"""The look of a rig beyond its parts' colours: lips and eyebrows painted on its skin from
+its landmark embedding, and the eyes' iris texture (the renderer and the GLB share both).
+
+A bald head of one skin colour reads poorly, to people and to a face tracker reading the
+render (MediaPipe takes a browless forehead for raised brows, and finds the lip line on
+colour as much as on shape). The embedding says where MediaPipe's lip and brow landmarks
+lie on the rig; the skin vertices inside those outlines, seen from the front, get a lip or
+a brow colour, with a soft edge. The result multiplies the skin's base colour (glTF's
+COLOR_0), so the renderer and the GLB show the same.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# MediaPipe Face Mesh landmark indices, in order around each outline.
+LIPS_OUTER = (61, 185, 40, 39, 37, 0, 267, 269, 270, 409, 291, 375, 321, 405, 314, 17, 84, 181, 91, 146)
+BROWS = (
+    (70, 63, 105, 66, 107, 55, 65, 52, 53, 46),  # the performer's right brow: upper row, then lower back
+    (300, 293, 334, 296, 336, 285, 295, 282, 283, 276),
+)
+#: Linear RGB, as part_materials.json.
+LIP_COLOR = (0.56, 0.26, 0.25)
+BROW_COLOR = (0.09, 0.06, 0.045)
+#: Width of the soft edge (metres): lips, brows.
+LIP_FEATHER = 0.0015
+BROW_FEATHER = 0.002
+#: How far the brows' paint reaches beyond MediaPipe's outline (metres): its brow points
+#: outline a band about 5 mm tall, two or three vertices of the default head.
+BROW_GROW = 0.0015
+
+
+def iris_texture(size: int = 256) -> np.ndarray:
+    """An eye texture for a front planar projection: sclera, iris, pupil (uint8 RGB, (size, size, 3)).
+
+    The iris spans radius 0.25 of the texture (about half the eyeball's radius, as in a
+    human eye: iris 12 mm across, eyeball 24 mm).
+    """
+    y, x = np.mgrid[0:size, 0:size]
+    r = np.hypot(x - size / 2 + 0.5, y - size / 2 + 0.5) / size
+    theta = np.arctan2(y - size / 2, x - size / 2)
+    img = np.empty((size, size, 3))
+    img[:] = (0.93, 0.91, 0.88)
+    iris = r < 0.25
+    streaks = 0.85 + 0.15 * np.cos(theta * 37) * np.cos(theta * 11)
+    shade = (0.30 + 0.25 * (r / 0.25)) * streaks
+    img[iris] = np.stack([0.45 * shade, 0.30 * shade, 0.16 * shade], axis=-1)[iris]
+    img[(r > 0.23) & iris] *= 0.5  # limbal ring
+    img[r < 0.10] = (0.02, 0.02, 0.02)
+    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def eye_texcoords(V: np.ndarray) -> np.ndarray:
+    """Front planar UVs of an eyeball's vertices (the back maps to a sclera corner)."""
+    centre = V.mean(axis=0)
+    local = V - centre
+    radius = np.linalg.norm(local, axis=1).max()
+    uv = np.stack([0.5 + local[:, 0] / (2 * radius), 0.5 - local[:, 1] / (2 * radius)], axis=1)
+    uv[local[:, 2] < 0] = (0.02, 0.02)
+    return uv
+
+
+def _signed_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Distance (n,) of 2-D ``points`` to the closed ``polygon``'s outline, positive inside."""
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("nkd,kd->nk", points[:, None] - a, ab) / np.maximum((ab * ab).sum(1), 1e-18), 0, 1)
+    nearest = a + t[..., None] * ab
+    dist = np.linalg.norm(points[:, None] - nearest, axis=2).min(axis=1)
+    # Even-odd rule for inside.
+    y, x = points[:, 1:2], points[:, 0:1]
+    crosses = ((a[:, 1] > y) != (b[:, 1] > y)) & (x < a[:, 0] + (y - a[:, 1]) * ab[:, 0] / np.where(ab[:, 1] == 0, 1e-18, ab[:, 1]))
+    inside = crosses.sum(axis=1) % 2 == 1
+    return np.where(inside, dist, -dist)
+
+
+def face_paint(rig) -> np.ndarray | None:
+    """Per-vertex multipliers (n, 3) of the base colour painting lips and brows on ``rig``'s
+    skin, or None when the rig has no landmark embedding (nothing says where they are)."""
+    from rig._rig import part_material
+
+    e = rig.embedding
+    if e is None or len(e.triangle) < 468 or "skin" not in rig.part_names:
+        return None
+    V = rig.neutral
+    marks = np.einsum("lk,lkd->ld", e.bary, V[rig.faces[e.triangle]])
+    skin = np.unique(rig.faces[rig.face_part == rig.part_names.index("skin")])
+    normals = _normals(rig)
+    skin_color = np.asarray(part_material("skin")[0])
+    paint = np.ones((len(V), 3))
+    for outline, color, feather, grow in ([(LIPS_OUTER, LIP_COLOR, LIP_FEATHER, 0.0)]
+                                          + [(b, BROW_COLOR, BROW_FEATHER, BROW_GROW) for b in BROWS]):
+        ring = marks[list(outline)]
+        # Only the front surface under the outline: not the inside of the mouth behind it
+        # (it gets the lip colour too, as mucosa) nor the back of the head.
+        near = skin[(normals[skin, 2] > 0.2) & (V[skin, 2] > ring[:, 2].min() - 0.02)]
+        d = _signed_distance(V[near, :2], ring[:, :2])
+        w = np.clip((d + grow) / feather + 0.5, 0.0, 1.0)[:, None]
+        target = np.asarray(color) / skin_color
+        paint[near] = paint[near] * (1 - w) + target * w
+    return paint
+
+
+def _normals(rig) -> np.ndarray:
+    from rig._mesh import vertex_normals
+
+    return vertex_normals(rig.neutral, rig.faces)[0]

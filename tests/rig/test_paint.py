@@ -1,0 +1,95 @@
+"""Lips, brows and irises (rig._paint): where they are painted, and that the GLB carries
+them as glTF says (COLOR_0, a PNG base-colour texture)."""
+
+import io
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from rig import face_paint
+
+
+@pytest.fixture(scope="module")
+def embedded(default_rig):
+    from pipeline import ensure_embedding
+
+    return ensure_embedding(default_rig)
+
+
+def test_lips_and_brows_are_where_a_face_has_them(embedded):
+    V = embedded.neutral
+    paint = face_paint(embedded)
+    eyes = np.concatenate([embedded.vertices_of_part(p) for p in ("eye_left", "eye_right")])
+    eye_top = V[eyes, 1].max()
+    nose_tip = V[np.argmax(V[:, 2]), 1]
+    lips = np.nonzero(paint[:, 0] - paint[:, 1] > 0.15)[0]  # red over green: not a brow's grey
+    brows = np.nonzero(paint.max(axis=1) < 0.3)[0]
+    assert len(lips) > 50 and len(brows) > 20
+    # Lips below the nose tip and above the chin, no wider than 7 cm; brows just above the
+    # eyes (within 3 cm), on both sides.
+    assert V[lips, 1].max() < nose_tip and V[lips, 1].min() > V[:, 1].min() + 0.03
+    assert np.ptp(V[lips, 0]) < 0.07
+    assert (V[brows, 1] > eye_top - 0.005).all() and (V[brows, 1] < eye_top + 0.03).all()
+    assert (V[brows, 0] > 0.01).any() and (V[brows, 0] < -0.01).any()
+    # Nothing off the skin is painted.
+    skin = embedded.vertices_of_part("skin")
+    off = np.setdiff1d(np.arange(len(V)), skin)
+    assert np.allclose(paint[off], 1.0)
+
+
+def test_paint_is_left_right_symmetric_on_a_symmetric_head(embedded):
+    # The default head and MediaPipe's outlines are mirror-symmetric: the paint on either
+    # side of the midline (the sum over vertices of how far each is from skin colour) agrees
+    # within 10% on the lips. The brows' within 25%: their landmarks are where the tracker
+    # puts brows on renders of a browless head, a millimetre apart between the sides, and
+    # the brow band is only 5 mm tall.
+    V = embedded.neutral
+    paint = face_paint(embedded)
+    amount = 1.0 - paint.mean(axis=1)
+    mouth = V[:, 1] < V[np.argmax(V[:, 2]), 1]  # below the nose tip
+    for region, tolerance in ((mouth, 0.10), (~mouth, 0.25)):
+        left, right = amount[region & (V[:, 0] > 0.001)].sum(), amount[region & (V[:, 0] < -0.001)].sum()
+        assert left > 1.0 and abs(left - right) < tolerance * max(left, right)
+
+
+def test_nothing_is_painted_without_a_landmark_embedding(default_rig):
+    from dataclasses import replace
+
+    assert face_paint(replace(default_rig, embedding=None)) is None
+
+
+def test_glb_carries_the_paint_and_the_iris(embedded, tmp_path):
+    from PIL import Image
+
+    from rig import write_glb
+
+    write_glb(tmp_path / "h.glb", embedded)
+    data = (tmp_path / "h.glb").read_bytes()
+    (json_len,) = struct.unpack_from("<I", data, 12)
+    gltf = json.loads(data[20:20 + json_len])
+    binary = data[20 + json_len + 8:]
+    views, accessors = gltf["bufferViews"], gltf["accessors"]
+
+    def read(acc_index, width):
+        acc = accessors[acc_index]
+        view = views[acc["bufferView"]]
+        raw = binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]]
+        return np.frombuffer(raw, np.float32).reshape(acc["count"], width)
+
+    prims = {p["extras"]["part"]: p for p in gltf["meshes"][0]["primitives"]}
+    skin = prims["skin"]
+    ids = read(skin["attributes"]["_PHYSRIG_VERTEX"], 1)[:, 0].astype(int)
+    assert np.allclose(read(skin["attributes"]["COLOR_0"], 3), face_paint(embedded)[ids], atol=1e-6)
+    for part in ("eye_left", "eye_right"):
+        material = gltf["materials"][prims[part]["material"]]
+        texture = gltf["textures"][material["pbrMetallicRoughness"]["baseColorTexture"]["index"]]
+        image = gltf["images"][texture["source"]]
+        assert image["mimeType"] == "image/png"
+        uv = read(prims[part]["attributes"]["TEXCOORD_0"], 2)
+        assert uv.min() >= 0 and uv.max() <= 1
+    view = views[image["bufferView"]]
+    iris = np.asarray(Image.open(io.BytesIO(binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]])))
+    n = len(iris)
+    assert iris[n // 2, n // 2].max() < 30 and iris[2, 2].min() > 200  # the pupil dark, the sclera white
