@@ -46,6 +46,12 @@ def test_stopped_animate_leaves_nothing(footage, tmp_path, target, sig, after):
     home, out = cache_home_with_assets(tmp_path / "home", BUILT, copy=True), tmp_path / "out"
     proc = _animate(footage / "d6.mp4", out, home)  # 34 s of real footage: still running at 10 s
     time.sleep(after)
+    # On a loaded machine 3 s may still be the set-up: the stop is meant to land once the
+    # frames flow (the render process started, the track's partial file open in the cache).
+    deadline = time.time() + 60
+    while not (_children(proc.pid) and list((home / "animate").glob("*.partial"))) and time.time() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
     assert proc.poll() is None, proc.communicate()
     render = _children(proc.pid)
     assert render, "the render process has not started"
