@@ -177,20 +177,21 @@ class Presenter:
             w.close(keep=keep)
 
 
-def _child(conn, panels_fd: int) -> None:
+def _child(conn, panels_fd: int, parent: int) -> None:
     """The child process: two stages of its own, render (and composite) then encode, in two
     threads (x264 and llvmpipe release the GIL, so they overlap); each shot acknowledged
     once written. ``None`` ends the run (outputs kept); ``"abort"``, a closed pipe or a
     vanished parent end it with the outputs deleted."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _terminated)  # stop the stages, delete the partial outputs, then exit
+    running = threading.Event()
+    threading.Thread(target=_watch_start, args=(parent, running), daemon=True).start()
     from threadpoolctl import threadpool_limits
 
     from physrig.usage import usage
     from pipeline._stages import Pipeline, Stage, StageError
 
     threadpool_limits(limits=1, user_api="blas")
-    parent = os.getppid()
     # The heavy imports (pyrender alone is most of a second) start before the spec comes:
     # the parent starts this process first thing and sends the spec once it has probed the
     # video and loaded the character. They run in a thread so that the spec is read at
@@ -240,6 +241,7 @@ def _child(conn, panels_fd: int) -> None:
 
     pipeline = Pipeline([Stage("render", receive, setup=open_render, close=lambda ok: presenter.close_render()),
                          Stage("encode", encode, setup=presenter.open_encode, close=presenter.close_encode)])
+    running.set()  # from here the stages watch the parent and delete their outputs if it goes
     try:
         pipeline.run()
     except StageError as exc:
@@ -252,6 +254,15 @@ def _child(conn, panels_fd: int) -> None:
     busy = {name: st.busy for name, st in pipeline.stats.items()}
     times = {name: (st.first, st.last) for name, st in pipeline.stats.items()}
     conn.send(("closed", busy, usage(), times))
+
+
+def _watch_start(parent: int, running: threading.Event) -> None:
+    """Until the stages run, end this process at once if the parent goes: a start-up stuck in
+    its imports or waiting on a pipe that another process still holds open would otherwise
+    outlive the run (nothing has been written yet, so nothing is left behind)."""
+    while not running.wait(0.5):
+        if os.getppid() != parent:
+            os._exit(1)
 
 
 def _terminated(signum, frame):
@@ -290,7 +301,7 @@ class PresenterProcess:
         # time a frame, and the other stages keep the cores busy anyway.
         env.setdefault("LP_NUM_THREADS", "0")
         self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()),
-                                          str(self._panels_fd)],
+                                          str(self._panels_fd), str(os.getpid())],
                                          pass_fds=(theirs.fileno(), self._panels_fd), env=env, stdin=subprocess.DEVNULL,
                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
@@ -404,7 +415,9 @@ if __name__ == "__main__":
     from multiprocessing.connection import Connection
 
     try:
-        _child(Connection(int(sys.argv[1])), int(sys.argv[2]))
+        # The parent says who it is: one that died before this line ran is not mistaken for
+        # whichever process adopted this one.
+        _child(Connection(int(sys.argv[1])), int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else os.getppid())
     except KeyboardInterrupt:  # SIGTERM: the stages have stopped and deleted their outputs
         os._exit(1)
     # Everything is written, renamed or deleted and the OpenGL context is gone: the

@@ -4,6 +4,7 @@ says what happened, and a killed run's cache partials are removed by the next ru
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -114,3 +115,37 @@ def test_track_overlay_stopped_then_run_again(footage, tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in out.iterdir()) == ["t.npz"]
+
+
+_ORPHAN = """
+import multiprocessing, os, subprocess, sys
+ours, theirs = multiprocessing.Pipe(duplex=True)
+panels = os.memfd_create("physrig-panels")
+child = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()), str(panels), str(os.getpid())],
+                         pass_fds=(theirs.fileno(), panels), start_new_session=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+# Another process keeps our end of the pipe open: the render process sees no end of file.
+keeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], pass_fds=(ours.fileno(),),
+                          start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+print(child.pid, keeper.pid, flush=True)
+os._exit(0)  # gone before sending the spec
+"""
+
+
+def test_a_render_process_whose_parent_dies_before_the_spec_ends(tmp_path):
+    """The render process still starting (no spec yet, its pipe held open elsewhere) when its
+    parent dies ends within a few seconds of its own, not after the pipe closes."""
+    from tests.conftest import REPO
+
+    done = subprocess.run([sys.executable, "-c", _ORPHAN], capture_output=True, text=True, cwd=REPO, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    pid, keeper = (int(v) for v in done.stdout.split())
+    try:
+        deadline = time.time() + 10
+        while _alive(pid) and time.time() < deadline:
+            time.sleep(0.2)
+        assert not _alive(pid), "the render process outlived its parent"
+    finally:
+        for p in (pid, keeper):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p, signal.SIGKILL)
