@@ -417,7 +417,8 @@ if __name__ == "__main__":
     try:
         # The parent says who it is: one that died before this line ran is not mistaken for
         # whichever process adopted this one.
-        _child(Connection(int(sys.argv[1])), int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else os.getppid())
+        parent = int(sys.argv[3]) if len(sys.argv) > 3 else os.getppid()
+        _child(Connection(int(sys.argv[1])), int(sys.argv[2]), parent)
     except KeyboardInterrupt:  # SIGTERM: the stages have stopped and deleted their outputs
         os._exit(1)
     # Everything is written, renamed or deleted and the OpenGL context is gone: the

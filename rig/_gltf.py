@@ -47,17 +47,12 @@ class _BinBuilder:
 
     def add(self, array: np.ndarray, kind: str, target: int | None, minmax: bool = False) -> int:
         data = np.ascontiguousarray(array)
-        raw = data.tobytes()
-        view = {"buffer": 0, "byteOffset": self.offset, "byteLength": len(raw)}
+        view = self.add_bytes(data.tobytes())
         if target is not None:
-            view["target"] = target
-        self.views.append(view)
-        pad = (-len(raw)) % 4
-        self.chunks.append(raw + b"\0" * pad)
-        self.offset += len(raw) + pad
+            self.views[view]["target"] = target
         comp = {np.dtype(np.float32): _FLOAT, np.dtype(np.uint32): _UNSIGNED_INT}[data.dtype]
         acc = {
-            "bufferView": len(self.views) - 1,
+            "bufferView": view,
             "componentType": comp,
             "count": len(data),
             "type": kind,
@@ -70,7 +65,8 @@ class _BinBuilder:
         return len(self.accessors) - 1
 
     def add_bytes(self, raw: bytes) -> int:
-        """A buffer view of ``raw`` (an image); returns the view's index."""
+        """A buffer view of ``raw`` (an accessor's data, an image), 4-byte aligned; returns
+        the view's index."""
         self.views.append({"buffer": 0, "byteOffset": self.offset, "byteLength": len(raw)})
         pad = (-len(raw)) % 4
         self.chunks.append(raw + b"\0" * pad)

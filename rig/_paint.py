@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from rig._mesh import vertex_normals
+from rig._rig import part_material
+
 # MediaPipe Face Mesh landmark indices, in order around each outline.
 LIPS_OUTER = (61, 185, 40, 39, 37, 0, 267, 269, 270, 409, 291, 375, 321, 405, 314, 17, 84, 181, 91, 146)
 BROWS = (
@@ -67,9 +70,10 @@ def _signed_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     t = np.clip(np.einsum("nkd,kd->nk", points[:, None] - a, ab) / np.maximum((ab * ab).sum(1), 1e-18), 0, 1)
     nearest = a + t[..., None] * ab
     dist = np.linalg.norm(points[:, None] - nearest, axis=2).min(axis=1)
-    # Even-odd rule for inside.
+    # Even-odd rule for inside: count the edges a ray to +x crosses.
     y, x = points[:, 1:2], points[:, 0:1]
-    crosses = ((a[:, 1] > y) != (b[:, 1] > y)) & (x < a[:, 0] + (y - a[:, 1]) * ab[:, 0] / np.where(ab[:, 1] == 0, 1e-18, ab[:, 1]))
+    slope = ab[:, 0] / np.where(ab[:, 1] == 0, 1e-18, ab[:, 1])
+    crosses = ((a[:, 1] > y) != (b[:, 1] > y)) & (x < a[:, 0] + (y - a[:, 1]) * slope)
     inside = crosses.sum(axis=1) % 2 == 1
     return np.where(inside, dist, -dist)
 
@@ -77,31 +81,24 @@ def _signed_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
 def face_paint(rig) -> np.ndarray | None:
     """Per-vertex multipliers (n, 3) of the base colour painting lips and brows on ``rig``'s
     skin, or None when the rig has no landmark embedding (nothing says where they are)."""
-    from rig._rig import part_material
-
     e = rig.embedding
     if e is None or len(e.triangle) < 468 or "skin" not in rig.part_names:
         return None
     V = rig.neutral
     marks = np.einsum("lk,lkd->ld", e.bary, V[rig.faces[e.triangle]])
     skin = np.unique(rig.faces[rig.face_part == rig.part_names.index("skin")])
-    normals = _normals(rig)
+    normals = vertex_normals(V, rig.faces)[0]
     skin_color = np.asarray(part_material("skin")[0])
     paint = np.ones((len(V), 3))
     for outline, color, feather, grow in ([(LIPS_OUTER, LIP_COLOR, LIP_FEATHER, 0.0)]
                                           + [(b, BROW_COLOR, BROW_FEATHER, BROW_GROW) for b in BROWS]):
         ring = marks[list(outline)]
-        # Only the front surface under the outline: not the inside of the mouth behind it
-        # (it gets the lip colour too, as mucosa) nor the back of the head.
+        # Only skin facing forward, near the outline's depth: the back of the head lies under
+        # the outline too, seen from the front. The mouth's inside behind the lips takes
+        # their colour (as mucosa).
         near = skin[(normals[skin, 2] > 0.2) & (V[skin, 2] > ring[:, 2].min() - 0.02)]
         d = _signed_distance(V[near, :2], ring[:, :2])
         w = np.clip((d + grow) / feather + 0.5, 0.0, 1.0)[:, None]
         target = np.asarray(color) / skin_color
         paint[near] = paint[near] * (1 - w) + target * w
     return paint
-
-
-def _normals(rig) -> np.ndarray:
-    from rig._mesh import vertex_normals
-
-    return vertex_normals(rig.neutral, rig.faces)[0]

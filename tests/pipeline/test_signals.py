@@ -121,8 +121,8 @@ _ORPHAN = """
 import multiprocessing, os, subprocess, sys
 ours, theirs = multiprocessing.Pipe(duplex=True)
 panels = os.memfd_create("physrig-panels")
-child = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()), str(panels), str(os.getpid())],
-                         pass_fds=(theirs.fileno(), panels), start_new_session=True,
+child = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()), str(panels),
+                          str(os.getpid())], pass_fds=(theirs.fileno(), panels), start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 # Another process keeps our end of the pipe open: the render process sees no end of file.
 keeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], pass_fds=(ours.fileno(),),
