@@ -34,7 +34,7 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
         With ``source``'s shapes, in ``source``'s order.
     """
     from pipeline._clone import auto_correspondences, check_target, load_target
-    from rig import CloneOptions, Rig, clone_rig
+    from rig import CloneOptions, LandmarkEmbedding, Rig, clone_rig
 
     if spec is None or spec == "default":
         return source
@@ -56,11 +56,15 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
             return replace(target, deltas=target.deltas[order], names=list(source.names))
         digest = hash_file(path)
     options = options or CloneOptions()
-    key = cache_key("clone", __version__, digest, asdict(options))
+    # The entry holds the clone's landmark embedding too (what paints its lips and brows), so
+    # a cached clone is the clone itself.
+    key = cache_key("clone", __version__, digest, asdict(options), "with its embedding")
     hit = cache.load("clone", key)
     if hit is not None:
-        return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]])
+        return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]],
+                       embedding=LandmarkEmbedding.from_arrays(hit))
     src, tgt, _ = auto_correspondences(source, target)
     rig = clone_rig(source, target, src, tgt, options).rig
-    cache.save("clone", key, deltas=rig.deltas, names=np.asarray(rig.names))
+    cache.save("clone", key, deltas=rig.deltas, names=np.asarray(rig.names),
+               **(rig.embedding.arrays() if rig.embedding is not None else {}))
     return rig

@@ -93,3 +93,4 @@ def test_glb_carries_the_paint_and_the_iris(embedded, tmp_path):
     iris = np.asarray(Image.open(io.BytesIO(binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]])))
     n = len(iris)
     assert iris[n // 2, n // 2].max() < 30 and iris[2, 2].min() > 200  # the pupil dark, the sclera white
+
