@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import subprocess
 import sys
 import tempfile
@@ -118,8 +119,6 @@ def real_clip(py, task, clip: Path, work: Path) -> dict:
     weights_csv = work / f"{clip.stem}.csv"
     physrig("animate", clip, "--layout", "render", "-o", render, "--csv", weights_csv, "--csv-fps", "source",
             "--no-cache")
-    import json
-
     report = json.loads(render.with_suffix(".report.json").read_text())
     ours = read_csv_weights(weights_csv)
     seen = mediapipe_scores(py, task, clip)
@@ -150,16 +149,15 @@ def print_clip(r: dict) -> None:
 def neutral_check(py, task, work: Path) -> None:
     """MediaPipe on the default head rendered as ``physrig animate`` renders it: neutral,
     and with the rig's eyeBlinkLeft alone (which side MediaPipe names)."""
-    from pipeline._animate import RENDER_MARGIN
+    from pipeline._animate import render_options
     from pipeline._embed import default_embedded_rig
-    from render import FaceRenderer, RenderOptions
+    from render import FaceRenderer
     from rig import face_paint
 
     rig = default_embedded_rig()
     stills = []
-    options = RenderOptions(640, 480, shading="fast", margin=RENDER_MARGIN, trim_neck=True)  # as animate renders
-    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names), options, depth=False,
-                      paint=face_paint(rig)) as fr:
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names), render_options(640, 480),
+                      depth=False, paint=face_paint(rig)) as fr:
         for shape in (None, "eyeBlinkLeft", "mouthSmileLeft"):
             V = rig.neutral if shape is None else rig.neutral + rig.deltas[rig.names.index(shape)]
             stills.append(fr.render(V).color)

@@ -27,9 +27,6 @@ from physrig import InputNotFoundError, PhysrigError, UsageError, __version__
 LAYOUTS = ("side-by-side", "render")
 #: The composite is at most this tall (a 4K input is shown scaled down).
 MAX_HEIGHT = 720
-#: How much larger than the (trimmed) head the render's view is: with a 25-degree field of
-#: view, the crown to the chin fills about 70% of the panel's height.
-RENDER_MARGIN = 1.1
 #: The suffixes of a per-vertex β map.
 BETA_MAPS = (".json", ".npy")
 
@@ -104,6 +101,15 @@ class AnimateConfig:
         return self.report if self.report is not None else self.output.with_suffix(".report.json")
 
 
+def render_options(width: int, height: int, samples: int = 0):
+    """How animate draws the character: the fast shading, the head framed closely (margin
+    1.1: with a 25-degree field of view, crown to chin about 70% of the panel's height), a
+    ragged neck end cut straight (lips and brows come with the character, as its paint)."""
+    from render import RenderOptions
+
+    return RenderOptions(width, height, samples=samples, shading="fast", margin=1.1, trim_neck=True)
+
+
 @contextlib.contextmanager
 def _stage(name: str):
     """Errors raised in the block name the stage (work done before the pipeline starts)."""
@@ -169,7 +175,7 @@ class AnimateRun:
         from pipeline._character import load_character
         from pipeline._embed import EMBEDDING_RECIPE, default_embedded_rig
         from pipeline._present import PresentSpec
-        from render import RenderOptions, even_size, has_audio
+        from render import even_size, has_audio
         from rig import OnlineSolver, PhysicsLayer, face_paint, primitive_vertices
         from tracking import TRACKER_REVISION, FaceTrackerOptions, VideoSource
 
@@ -198,11 +204,8 @@ class AnimateRun:
         self.video_target = partial_path(c.output, "video") if self.audio else c.output
         self.start = c.start or 0.0
         ch = self.character
-        # The head framed closely (crown to chin about two thirds of the panel), the neck's
-        # ragged end cut straight, lips and brows painted where the character says where.
-        options = RenderOptions(render_w, render_h, samples=c.samples, shading="fast", margin=RENDER_MARGIN,
-                                trim_neck=True)
-        self.spec = PresentSpec(ch.neutral, ch.faces, ch.face_part, list(ch.part_names), options, c.layout,
+        self.spec = PresentSpec(ch.neutral, ch.faces, ch.face_part, list(ch.part_names),
+                                render_options(render_w, render_h, c.samples), c.layout,
                                 (out_w, out_h), self.fps, self.video_target, c.pc2, primitive_vertices(ch), self.start,
                                 face_paint(ch))
         if child is not None:

@@ -49,27 +49,27 @@ def clip_below(rest: np.ndarray, tris: np.ndarray, height: float):
     above = rest[:, 1] >= height
     keep = above[tris].all(axis=1)
     cross = above[tris].any(axis=1) & ~keep
-    verts: dict[tuple[int, int], int] = {}
-    a_list: list[int] = []
-    b_list: list[int] = []
-    t_list: list[float] = []
+    # The rig's vertices that stay come first (vectorized: nearly every triangle is kept
+    # whole); the few crossing triangles add the points where the plane cuts their edges.
+    crossing = tris[cross]
+    kept = np.unique(np.concatenate([tris[keep].ravel(), crossing[above[crossing]]]))
+    a_list, b_list, t_list = kept.tolist(), kept.tolist(), [0.0] * len(kept)
+    cuts: dict[tuple[int, int], int] = {}
 
     def vertex(i: int, j: int) -> int:
-        """Index of the vertex at the cut on edge (i, j), or of vertex i when i == j."""
-        key = (i, j) if i <= j else (j, i)
-        if key[0] != key[1] and rest[i, 1] == height:  # the cut passes through vertex i
-            key = (i, i)
-        if key not in verts:
-            verts[key] = len(a_list)
-            u, v = key
-            t = 0.0 if u == v else (height - rest[u, 1]) / (rest[v, 1] - rest[u, 1])
-            a_list.append(u)
-            b_list.append(v)
-            t_list.append(t)
-        return verts[key]
+        """Index of vertex i (kept), or of the cut on edge (i, j), i above and j below."""
+        if i == j or rest[i, 1] == height:  # the cut passes through vertex i itself
+            return int(np.searchsorted(kept, i))
+        key = (i, j)
+        if key not in cuts:
+            cuts[key] = len(a_list)
+            a_list.append(i)
+            b_list.append(j)
+            t_list.append((height - rest[i, 1]) / (rest[j, 1] - rest[i, 1]))
+        return cuts[key]
 
-    out = [[vertex(i, i) for i in tri] for tri in tris[keep].tolist()]
-    for tri in tris[cross].tolist():
+    out = []
+    for tri in crossing.tolist():
         poly = []
         for k in range(3):  # Sutherland-Hodgman against one plane
             p, q = tri[k], tri[(k + 1) % 3]
@@ -79,5 +79,6 @@ def clip_below(rest: np.ndarray, tris: np.ndarray, height: float):
                 poly.append(vertex(p, q) if above[p] else vertex(q, p))
         poly = [v for k, v in enumerate(poly) if v != poly[k - 1]]  # a vertex on the plane once
         out += [[poly[0], poly[i], poly[i + 1]] for i in range(1, len(poly) - 1)]
+    local = np.concatenate([np.searchsorted(kept, tris[keep]), np.asarray(out, dtype=np.int64).reshape(-1, 3)])
     return (np.asarray(a_list, dtype=np.int64), np.asarray(b_list, dtype=np.int64), np.asarray(t_list),
-            np.asarray(out, dtype=np.int64).reshape(-1, 3))
+            local.astype(np.int64))
