@@ -47,7 +47,9 @@ class CloneConfig:
     up, forward : str
         The target's up axis and the direction its face looks, in its own file's axes.
     max_distance : float
-        Target vertices farther than this from the warped source (metres) get no motion.
+        Target vertices farther than this from the warped source (metres) get no motion of their own.
+    fade : float
+        The distance along the surface over which motion fades to zero into them (metres).
     """
 
     target: Path
@@ -62,6 +64,7 @@ class CloneConfig:
     up: str = "+y"
     forward: str = "+z"
     max_distance: float = 0.015
+    fade: float = 0.03
 
 
 def stable_landmarks() -> np.ndarray:
@@ -223,7 +226,7 @@ def run_clone(config: CloneConfig):
     if config.preview is not None:
         check_writable(config.preview, "preview")
     options = CloneOptions(method=config.method, frames=config.frames, kernel=config.kernel,
-                           max_distance=config.max_distance)
+                           max_distance=config.max_distance, fade=config.fade)
     source = ensure_embedding(load_rig(config.rig if config.rig is not None else default_rig_path()))
     target = load_target(config.target, config.scale, config.up, config.forward)
     check_target(target, config.target)

@@ -277,7 +277,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--forward", choices=("+x", "-x", "+y", "-y", "+z", "-z"), default="+z",
                    help="the direction the target's face looks (a Z-up export: --forward=-y)")
     c.add_argument("--max-distance", type=_positive(float), default=0.015,
-                   help="target vertices farther than this from the warped source (metres) get no motion")
+                   help="target vertices farther than this from the warped source (metres) get no motion of their own")
+    c.add_argument("--fade", type=_non_negative(float), default=0.03,
+                   help="over this distance along the surface (metres) the motion fades to zero into the vertices "
+                        "beyond --max-distance, so no crease forms where it ends; 0 leaves them still")
 
     an = sub.add_parser("animate", formatter_class=fmt, help="video in, physically based animated face out (MP4, CSV, GLB, PC2)",
                         description="Track the face in a video, fit head pose and the 52 ARKit weights, drive the "

@@ -73,7 +73,7 @@ def _cmd_clone(args) -> int:
     config = CloneConfig(
         target=args.target, output=args.output, rig=args.rig, correspondences=args.correspondences,
         preview=args.preview, method=args.method, frames=args.frames, kernel=args.kernel, scale=args.scale,
-        up=args.up, forward=args.forward, max_distance=args.max_distance,
+        up=args.up, forward=args.forward, max_distance=args.max_distance, fade=args.fade,
     )
     result, pairs = run_clone(config)
     rig, uncovered = result.rig, result.uncovered
@@ -84,7 +84,8 @@ def _cmd_clone(args) -> int:
     if len(uncovered):
         shown = ", ".join(map(str, uncovered[:12])) + (" ..." if len(uncovered) > 12 else "")
         print(f"physrig clone: warning: {len(uncovered)} target vertices are farther than {config.max_distance} m from "
-              f"the source and got no motion: {shown}", file=sys.stderr)
+              f"the source; their motion fades out over {config.fade} m from their moving neighbours: {shown}",
+              file=sys.stderr)
     if config.preview is not None:
         print(f"wrote {config.preview}")
     return 0

@@ -28,6 +28,7 @@ import numpy as np
 from physrig import UsageError
 from rig._closest import closest_points
 from rig._correspondence import SurfaceMap, part_groups, surface_map
+from rig._falloff import fade_uncovered
 from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig
 from rig._transfer import deformation_transfer, local_maps, motion_vector_transfer
@@ -59,7 +60,10 @@ class CloneOptions:
         the head) the nearest surface point.
     max_distance : float
         Target vertices farther than this from the deformed source (metres) are not
-        covered: they get no motion and are reported.
+        covered: they get no motion of their own and are reported.
+    fade : float
+        Over this distance along the target's surface (metres) the covered vertices'
+        motion fades to zero into the uncovered ones (``rig._falloff``); 0 leaves them still.
     """
 
     method: str = "mvt"
@@ -68,6 +72,7 @@ class CloneOptions:
     epsilon: float = 1.0
     max_angle_deg: float = 60.0
     max_distance: float = 0.015
+    fade: float = 0.03
 
     def __post_init__(self) -> None:
         if self.method not in ("mvt", "dt"):
@@ -78,6 +83,8 @@ class CloneOptions:
             raise UsageError(f"max_angle_deg must be in (0, 90], found {self.max_angle_deg}")
         if not self.max_distance > 0:
             raise UsageError(f"--max-distance must be > 0 metres, found {self.max_distance}")
+        if not self.fade >= 0:
+            raise UsageError(f"--fade must be >= 0 metres, found {self.fade}")
 
 
 @dataclass(frozen=True)
@@ -109,7 +116,8 @@ class CloneResult:
 
     @property
     def uncovered(self) -> np.ndarray:
-        """Indices of the target vertices that got no motion."""
+        """Indices of the target vertices the source does not reach (their motion is the
+        covered neighbours' faded out, or none)."""
         return np.flatnonzero(~self.surface_map.covered)
 
 
@@ -189,6 +197,7 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     deltas = motion_vector_transfer(source.deltas, maps, source.faces, smap)
     if options.method == "dt":
         deltas = _transfer_dt(source, target, groups, D, maps, smap, deltas, options)
+    deltas = fade_uncovered(T, TF, deltas, smap.covered, options.fade)
     seconds["transfer"] = time.perf_counter() - clock
 
     target_skin = np.flatnonzero(target.face_part == target.part_names.index(target.skin_part))

@@ -65,3 +65,64 @@ def remesh(V: np.ndarray, F: np.ndarray, slide: float = 0.15):
     bary[np.arange(n), corner] = 1 - slide
     V2 = np.einsum("ij,ijk->ik", bary, V[F[tri]])
     return V2, F2, tri, bary, face_of
+
+
+def smooth_deformation(X: np.ndarray) -> np.ndarray:
+    """A known smooth, non-affine reshaping of a head in metres (+Y up, facing +Z): a
+    rotation, non-uniform scale and shear, a wider jaw, a fuller nose and a gentle twist."""
+    X = np.asarray(X, dtype=np.float64)
+    th = np.radians(15.0)
+    R = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
+    A = R @ np.array([[1.12, 0.06, 0.0], [0.0, 0.93, 0.05], [0.04, 0.0, 1.06]])
+    x, y, z = X[:, 0], X[:, 1], X[:, 2]
+    low = 0.5 * (1 + np.tanh((-y - 0.03) / 0.03))  # smooth: 0 above the mouth, 1 at the chin
+    nose = np.exp(-(x ** 2 + (y + 0.01) ** 2) / (2 * 0.02 ** 2)) * 0.5 * (1 + np.tanh((z - 0.06) / 0.01))
+    Y = np.stack([x * (1 + 0.1 * low) + 0.01 * np.sin(8 * y), y, z + 0.006 * nose], axis=1)
+    return Y @ A.T + np.array([0.01, -0.02, 0.03])
+
+
+def deformed_target(source, deform=smooth_deformation):
+    """The source remeshed (√3, every vertex off the source's) and carried by ``deform``:
+    a target whose right answer is known. Returns the target rig (no shapes, the source's
+    parts) and the true deltas (K, n, 3): ``deform(x + δ) − deform(x)`` at each new vertex."""
+    from rig import Rig
+
+    V2, F2, tri, bary, face_of = remesh(source.neutral, source.faces)
+    moved = np.einsum("ij,kijl->kil", bary, (source.neutral + source.deltas)[:, source.faces[tri]])
+    base = deform(V2)
+    truth = np.stack([deform(m) - base for m in moved])
+    return Rig(base, np.zeros((0, len(V2), 3)), [], F2, source.face_part[face_of], source.part_names), truth
+
+
+def extend_neck(V: np.ndarray, F: np.ndarray, face_part: np.ndarray, length: float = 0.06, rings: int = 8):
+    """The surface with its lowest open boundary (a head's neck cut) extruded straight down
+    by ``length`` metres in ``rings`` rings of quads (two triangles each, in part 0): a
+    longer neck than the source reaches. Returns ``V, F, face_part``."""
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    key = {tuple(x) for x in e.tolist()}
+    boundary = [(a, b) for a, b in e.tolist() if (b, a) not in key]  # directed as the faces run
+    nxt = dict(boundary)
+    loops, seen = [], set()
+    for a, _ in boundary:
+        if a in seen:
+            continue
+        loop = [a]
+        seen.add(a)
+        while nxt[loop[-1]] not in seen:
+            loop.append(nxt[loop[-1]])
+            seen.add(loop[-1])
+        loops.append(np.array(loop))
+    loop = min(loops, key=lambda ids: V[ids, 1].mean())
+    n, m = len(V), len(loop)
+    new_V, new_F = [V], [F]
+    prev = loop
+    for r in range(1, rings + 1):
+        ring = n + (r - 1) * m + np.arange(m)
+        new_V.append(V[loop] - [0.0, length * r / rings, 0.0])
+        a, b = prev, np.roll(prev, -1)  # boundary edge a -> b; the new ring sits below it
+        c, d = ring, np.roll(ring, -1)
+        new_F.append(np.stack([b, a, c], axis=1))
+        new_F.append(np.stack([b, c, d], axis=1))
+        prev = ring
+    F2 = np.concatenate(new_F)
+    return np.concatenate(new_V), F2, np.concatenate([face_part, np.zeros(len(F2) - len(F), dtype=face_part.dtype)])

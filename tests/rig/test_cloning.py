@@ -176,3 +176,58 @@ def test_local_maps_on_a_planar_patch_keep_the_normal():
     A = np.diag([2.0, 0.5, 1.0])
     maps = local_maps(V, V @ A.T, F)
     np.testing.assert_allclose(maps[12], np.diag([2.0, 0.5, 1.0]), atol=1e-9)
+
+
+def _still_step(rig, deltas):
+    """The largest motion (over shapes) of a vertex joined by an edge to a vertex that does not move."""
+    F = rig.faces
+    e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    n = np.linalg.norm(deltas, axis=2)
+    z = n == 0
+    return float(np.where(z[:, e[:, 0]] ^ z[:, e[:, 1]], np.maximum(n[:, e[:, 0]], n[:, e[:, 1]]), 0).max())
+
+
+def test_motion_fades_out_where_the_source_does_not_reach(source):
+    """A double chin 3 cm out from the source's: the vertices there are beyond reach, and the
+    jaw's motion fades into them instead of stopping at a crease."""
+    from rig._mesh import vertex_normals
+
+    V = source.neutral.copy()
+    N, _ = vertex_normals(V, source.faces)
+    skin = source.vertices_of_part("skin")
+    bump = np.exp(-np.sum((V[skin] - [0.0, -0.115, 0.04]) ** 2, axis=1) / (2 * 0.025 ** 2))
+    V[skin] += 0.03 * bump[:, None] * N[skin]
+    target = Rig(V, np.zeros((0, len(V), 3)), [], source.faces, source.face_part, source.part_names)
+    P = _points(source)
+    still = clone_rig(source, target, P, P, CloneOptions(fade=0.0))
+    faded = clone_rig(source, target, P, P)
+    covered = faded.surface_map.covered
+    assert len(faded.uncovered) >= 10
+    # Without the fade a vertex at rest sits beside one that moves centimetres.
+    assert _still_step(target, still.rig.deltas) > 0.02
+    # With it the largest step is no larger than the source's own (its blink's lid edge).
+    assert _still_step(target, faded.rig.deltas) <= _still_step(source, source.deltas) + 1e-9
+    np.testing.assert_array_equal(faded.rig.deltas[:, covered], still.rig.deltas[:, covered])
+    jaw = faded.rig.deltas[source.names.index("jawOpen")]
+    assert np.linalg.norm(jaw[~covered], axis=1).max() > 0.002  # the uncovered chin does move
+
+
+def test_fade_is_harmonic_and_reaches_zero_at_its_radius():
+    """On a strip of unit squares whose first column is covered with a motion of 1, the
+    fade is exactly the smootherstep of the distance (the harmonic extension of a constant is
+    that constant), zero from the radius on."""
+    from rig._falloff import fade_uncovered, smootherstep
+
+    cols, rows = 12, 3
+    x, y = np.meshgrid(np.arange(cols, dtype=float), np.arange(rows, dtype=float))
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(rows, cols)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    covered = V[:, 0] == 0
+    deltas = np.zeros((1, len(V), 3))
+    deltas[0, covered] = [0.0, 0.0, 1.0]
+    out = fade_uncovered(V, F, deltas, covered, radius=8.0)
+    np.testing.assert_allclose(out[0, :, 2], smootherstep(1 - V[:, 0] / 8.0), atol=1e-12)
+    assert (out[0, V[:, 0] >= 8, 2] == 0).all()
+    assert smootherstep(np.array([0.0, 0.5, 1.0])).tolist() == [0.0, 0.5, 1.0]
