@@ -163,7 +163,7 @@ class FaceRenderer:
     faces : ndarray, int64, (m, 3)
     face_part : ndarray, int64, (m,)
     part_names : list of str
-        Each part gets its material (:func:`rig.part_material`); ``eye*`` parts also
+        Each part gets its material (:func:`rig.part_material`); eye parts (:func:`rig.part_role`) also
         the iris texture.
     options : RenderOptions
     camera : Camera, optional
@@ -178,7 +178,7 @@ class FaceRenderer:
 
     def __init__(self, rest, faces, face_part, part_names, options: RenderOptions = RenderOptions(),
                  camera: Camera | None = None, depth: bool = True, paint: np.ndarray | None = None):
-        from rig import VertexNormals, eye_texcoords, iris_texture, part_material
+        from rig import VertexNormals, eye_texcoords, iris_texture, part_material, part_role
 
         ext = _gl.load()
         self.platform = _gl.choose_platform()
@@ -206,7 +206,7 @@ class FaceRenderer:
                 continue
             color, rough = part_material(part)
             texcoord, texture = None, None
-            if part.startswith("eye"):
+            if part_role(part) == "eye":
                 texcoord = eye_texcoords(where.of(rest))
                 texture = pr.Texture(source=iris_texture(), source_channels="RGB")
             material = pr.MetallicRoughnessMaterial(

@@ -24,7 +24,7 @@ from rig._modes import natural, tune
 from rig._physics import PhysicsLayer
 from rig._physics_file import PhysicsSettings, read_physics, settings_from_json, write_physics
 from rig._physrig import PhysicalRigging, beta_map
-from rig._rig import LandmarkEmbedding, Rig, arkit_names, part_material
+from rig._rig import ROLES, LandmarkEmbedding, Rig, arkit_names, part_material, part_role
 from rig._secondary import SecondaryMotion, face_boundary, paint_boundary
 from rig._shapes import belly, icosphere
 from rig._solve import (
@@ -51,6 +51,7 @@ from rig._tetra import (
 )
 
 __all__ = [
+    "ROLES",
     "Animation",
     "CloneOptions",
     "CloneResult",
@@ -113,6 +114,7 @@ __all__ = [
     "parse_obj",
     "parse_target",
     "part_material",
+    "part_role",
     "primitive_vertices",
     "read_glb",
     "read_obj",

@@ -35,7 +35,8 @@ from rig._solve import Performance
 
 def _read_obj_rig(path: Path) -> Rig:
     obj = read_obj(path)
-    return Rig(obj.V, np.zeros((0, len(obj.V), 3)), [], obj.F)
+    face_part, names = obj.parts()
+    return Rig(obj.V, np.zeros((0, len(obj.V), 3)), [], obj.F, face_part, names)
 
 
 def _write_glb_rig(path: Path, rig: Rig) -> None:

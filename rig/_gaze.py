@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig._rig import Rig
+from rig._rig import Rig, part_role
 
 
 def _pupil_rotation(P: np.ndarray, D: np.ndarray) -> np.ndarray:
@@ -35,12 +35,16 @@ def _pupil_rotation(P: np.ndarray, D: np.ndarray) -> np.ndarray:
 
 
 def eye_parts(rig: Rig) -> tuple[str, str] | None:
-    """The rig's left and right eye parts (the character's left: +X), or None without two."""
-    eyes = [p for p in rig.part_names if p.startswith("eye")]
-    if len(eyes) != 2:
+    """The rig's left and right eye parts (the character's left: +X; where a side has several,
+    such as a sclera and a cornea, the one of most vertices), or None without one each side."""
+    sides: dict[bool, list[tuple[int, str]]] = {True: [], False: []}
+    for p in rig.part_names:
+        if part_role(p) == "eye" and (rig.face_part == rig.part_names.index(p)).any():
+            v = rig.vertices_of_part(p)
+            sides[bool(rig.neutral[v, 0].mean() > 0)].append((len(v), p))
+    if not sides[True] or not sides[False]:
         return None
-    x = [float(rig.neutral[rig.vertices_of_part(p), 0].mean()) for p in eyes]
-    return (eyes[0], eyes[1]) if x[0] > x[1] else (eyes[1], eyes[0])
+    return max(sides[True])[1], max(sides[False])[1]
 
 
 def eye_rotations(rig: Rig) -> np.ndarray | None:

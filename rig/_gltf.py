@@ -24,7 +24,7 @@ from rig._gltf_check import check_gltf
 from rig._mesh import vertex_normals
 from rig._obj import check_file_size
 from rig._paint import eye_texcoords, face_paint, iris_texture
-from rig._rig import LandmarkEmbedding, Rig, part_material
+from rig._rig import LandmarkEmbedding, Rig, part_material, part_role
 
 _GLB_MAGIC = 0x46546C67
 _CHUNK_JSON = 0x4E4F534A
@@ -180,7 +180,7 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | Non
         }
         if paint is not None and not np.allclose(paint[ids], 1.0):  # lips and brows on the skin
             attributes["COLOR_0"] = bins.add(paint[ids].astype(np.float32), "VEC3", _ARRAY_BUFFER)
-        eye = part.startswith("eye")
+        eye = part_role(part) == "eye"
         if eye:  # sclera, iris and pupil, as the renderer draws them
             attributes["TEXCOORD_0"] = bins.add(eye_texcoords(rig.neutral[ids]).astype(np.float32), "VEC2",
                                                 _ARRAY_BUFFER)

@@ -1,4 +1,4 @@
-"""Wavefront OBJ reading: positions, polygons (triangulated) and their groups."""
+"""Wavefront OBJ reading: positions, polygons (triangulated), their groups and materials."""
 
 from __future__ import annotations
 
@@ -28,19 +28,71 @@ class ObjData:
         The group names (``g``/``o`` lines) in order of first appearance.
     face_group : ndarray, int64, (m,)
         Index into ``groups`` for each triangle (-1 before any group line).
+    materials : list of str
+        The material names (``usemtl`` lines) in order of first appearance.
+    face_material : ndarray, int64, (m,)
+        Index into ``materials`` for each triangle (-1 before any ``usemtl``).
     """
 
     V: np.ndarray
     F: np.ndarray
     groups: list[str]
     face_group: np.ndarray
+    materials: list[str] = None  # type: ignore[assignment]
+    face_material: np.ndarray = None  # type: ignore[assignment]
 
     def mesh(self) -> Mesh:
         return Mesh(self.V, self.F)
 
+    def parts(self) -> tuple[np.ndarray, list[str]]:
+        """The mesh's parts: ``(face_part (m,), names)``. By its groups/objects where it has
+        two or more, else by its materials, else by connected pieces (the largest named
+        ``skin``, the others ``piece_2`` ...; the smallest merged into ``skin`` beyond
+        :data:`MAX_PIECES`); one ``skin`` part for a single piece."""
+        for labels, names in ((self.face_group, self.groups), (self.face_material, self.materials or [])):
+            if labels is not None and len(np.unique(labels)) >= 2:
+                used, index = np.unique(labels, return_inverse=True)
+                out = [names[u] if u >= 0 else "default" for u in used]
+                return index.astype(np.int64), _unique_names(out)
+        return _pieces(self.V, self.F)
+
+
+#: Connected pieces of a mesh with neither groups nor materials kept as parts of their own.
+MAX_PIECES = 32
+
+
+def _unique_names(names: list[str]) -> list[str]:
+    out: list[str] = []
+    for name in names:
+        base, k = name, 2
+        while name in out:
+            name, k = f"{base}_{k}", k + 1
+        out.append(name)
+    return out
+
+
+def _pieces(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Parts from the connected pieces (triangles sharing vertices), largest first."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n, m = len(V), len(F)
+    incidence = sp.csr_matrix((np.ones(3 * m), (np.repeat(np.arange(m), 3), F.ravel())), shape=(m, n))
+    count, label = connected_components(incidence @ incidence.T, directed=False)
+    if count == 1:
+        return np.zeros(m, dtype=np.int64), ["skin"]
+    order = np.argsort(-np.bincount(label, minlength=count), kind="stable")
+    rank = np.empty(count, dtype=np.int64)
+    rank[order] = np.arange(count)
+    part = rank[label]
+    part[part >= MAX_PIECES] = 0
+    names = ["skin"] + [f"piece_{k + 1}" for k in range(1, min(count, MAX_PIECES))]
+    return part, names
+
 
 def parse_obj(text: str, source: str = "OBJ") -> ObjData:
-    """Parse OBJ text (``v`` and ``f`` lines, ``g``/``o`` groups; negative indices allowed).
+    """Parse OBJ text (``v`` and ``f`` lines, ``g``/``o`` groups, ``usemtl`` materials;
+    negative indices allowed).
 
     Raises
     ------
@@ -50,8 +102,10 @@ def parse_obj(text: str, source: str = "OBJ") -> ObjData:
     verts: list[list[float]] = []
     polys: list[list[int]] = []
     poly_group: list[int] = []
+    poly_material: list[int] = []
     groups: list[str] = []
-    current = -1
+    materials: list[str] = []
+    current, material = -1, -1
     for lineno, line in enumerate(text.splitlines(), 1):
         parts = line.split()
         if not parts:
@@ -71,11 +125,17 @@ def parse_obj(text: str, source: str = "OBJ") -> ObjData:
                 n = len(verts)
                 polys.append([i - 1 if i > 0 else n + i for i in idx])
                 poly_group.append(current)
+                poly_material.append(material)
             elif tag in ("g", "o"):
                 name = " ".join(parts[1:]) or "default"
                 if name not in groups:
                     groups.append(name)
                 current = groups.index(name)
+            elif tag == "usemtl":
+                name = " ".join(parts[1:]) or "default"
+                if name not in materials:
+                    materials.append(name)
+                material = materials.index(name)
         except ValueError as exc:
             raise MeshFormatError(f"{source}, line {lineno}: cannot read {line.strip()!r} ({exc})") from None
     if not polys:
@@ -87,8 +147,9 @@ def parse_obj(text: str, source: str = "OBJ") -> ObjData:
     F = triangulate(polys)
     counts = np.fromiter((len(p) - 2 for p in polys), dtype=np.int64, count=len(polys))
     face_group = np.repeat(np.asarray(poly_group, dtype=np.int64), counts)
+    face_material = np.repeat(np.asarray(poly_material, dtype=np.int64), counts)
     check_mesh(V, F, source)
-    return ObjData(V, F, groups, face_group)
+    return ObjData(V, F, groups, face_group, materials, face_material)
 
 
 def check_file_size(path: Path) -> None:

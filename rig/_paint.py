@@ -82,11 +82,11 @@ def face_paint(rig) -> np.ndarray | None:
     """Per-vertex multipliers (n, 3) of the base colour painting lips and brows on ``rig``'s
     skin, or None when the rig has no landmark embedding (nothing says where they are)."""
     e = rig.embedding
-    if e is None or len(e.triangle) < 468 or "skin" not in rig.part_names:
+    if e is None or len(e.triangle) < 468:
         return None
     V = rig.neutral
     marks = np.einsum("lk,lkd->ld", e.bary, V[rig.faces[e.triangle]])
-    skin = np.unique(rig.faces[rig.face_part == rig.part_names.index("skin")])
+    skin = rig.vertices_of_part(rig.skin_part)
     normals = vertex_normals(V, rig.faces)[0]
     skin_color = np.asarray(part_material("skin")[0])
     paint = np.ones((len(V), 3))

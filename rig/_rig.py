@@ -25,10 +25,37 @@ def arkit_names() -> list[str]:
     return list(json.loads(text)["names"])
 
 
+#: What a part is, from words in its name (first match wins): hair-like strands and the
+#: lids' wet films follow the skin; then eyes, teeth (gums with them), tongue, skin.
+_ROLE_WORDS = (
+    ("lash", ("lash", "brow", "hair", "beard", "moustache", "mustache", "fuzz")),
+    ("attach", ("lid", "socket", "tear", "wet", "occlusion", "caruncle", "meniscus")),
+    ("eye", ("eye", "iris", "cornea", "pupil", "sclera")),
+    ("teeth", ("teeth", "tooth", "dent", "gum", "gingiva")),
+    ("tongue", ("tongue",)),
+    ("skin", ("skin", "head", "face", "body", "neck", "mouth", "lip", "ear", "nose")),
+)
+
+#: Part roles: what a part is and so how cloning moves it (``rig._parts``).
+ROLES = ("skin", "eye", "teeth", "tongue", "lash", "attach")
+
+
+def part_role(part: str) -> str | None:
+    """The role (:data:`ROLES`) a part's name says (``Eyeball_L``: eye, ``upperTeeth``: teeth,
+    ``Eyelashes``: lash), or None when the name says nothing (``Mesh.003``)."""
+    name = part.lower()
+    for role, words in _ROLE_WORDS:
+        if any(w in name for w in words):
+            return role
+    return None
+
+
 def part_material(part: str) -> tuple[tuple[float, float, float], float]:
-    """Base colour (linear RGB) and roughness of a rig part (``eye_left`` looks up ``eye``)."""
+    """Base colour (linear RGB) and roughness of a rig part, by its name (``skin``, ``teeth``)
+    or else its role (``Eyeball_L`` looks up ``eye``, ``Gums`` ``gum``, ``Lashes`` ``lash``)."""
     table = json.loads(resources.files("rig").joinpath("data/part_materials.json").read_text())
-    key = "eye" if part.startswith("eye") else part if part in table else "skin"
+    role = part_role(part)
+    key = part if part in table else "gum" if "gum" in part.lower() else role if role in table else "skin"
     return tuple(table[key]["color"]), float(table[key]["roughness"])
 
 
@@ -322,8 +349,13 @@ class Rig:
 
     @property
     def skin_part(self) -> str:
-        """The deforming face surface's part: ``"skin"``, or the first part of a rig without one."""
-        return "skin" if "skin" in self.part_names else self.part_names[0]
+        """The deforming face surface's part: ``"skin"``; in a rig without one, the part with
+        the most triangles among those whose name says skin or nothing (``Head``, ``Mesh``)."""
+        if "skin" in self.part_names:
+            return "skin"
+        counts = np.bincount(self.face_part, minlength=len(self.part_names))
+        fleshy = [k for k, name in enumerate(self.part_names) if part_role(name) in ("skin", None)]
+        return self.part_names[max(fleshy or range(len(self.part_names)), key=lambda k: counts[k])]
 
     def vertices_of_part(self, part: str) -> np.ndarray:
         """Sorted indices of the vertices used by the triangles of ``part``."""

@@ -97,6 +97,37 @@ def test_obj_quads_are_triangulated_and_groups_kept():
     np.testing.assert_array_equal(obj.face_group, [0, 0, 1])
 
 
+def test_obj_parts_come_from_objects_then_materials_then_pieces(tmp_path):
+    """A DCC export's objects become the rig's parts; without objects its materials; without
+    either its connected pieces, the largest as skin."""
+    V = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 0 0\nv 6 0 0\nv 5 1 0\nv 5 2 0\n"
+    named = parse_obj(V + "o Head\nusemtl skin\nf 1 2 3\no Eyeball_L\nusemtl eye\nf 4 5 6\nf 4 6 7\n")
+    part, names = named.parts()
+    assert names == ["Head", "Eyeball_L"] and part.tolist() == [0, 1, 1]
+    by_material = parse_obj(V + "usemtl skin\nf 1 2 3\nusemtl iris\nf 4 5 6\nf 4 6 7\n")
+    assert by_material.parts()[1] == ["skin", "iris"]
+    pieces = parse_obj(V + "f 1 2 3\nf 4 5 6\nf 4 6 7\n")
+    part, names = pieces.parts()
+    assert names == ["skin", "piece_2"] and part.tolist() == [1, 0, 0]  # the two-triangle piece is larger
+    assert parse_obj(V + "f 1 2 3\n").parts()[1] == ["skin"]
+    path = tmp_path / "head.obj"
+    path.write_text(V + "o Head\nf 1 2 3\no Eyeball_L\nf 4 5 6\nf 4 6 7\n")
+    rig = load_rig(path)
+    assert rig.part_names == ["Head", "Eyeball_L"] and rig.skin_part == "Head"
+
+
+@pytest.mark.parametrize("name, role", [
+    ("Eyeball_L", "eye"), ("cornea_R", "eye"), ("upperTeeth", "teeth"), ("Gums", "teeth"), ("Tongue_geo", "tongue"),
+    ("Eyelashes", "lash"), ("brows", "lash"), ("EyeLid_wet", "attach"), ("Head", "skin"), ("Mesh.003", None),
+])
+def test_part_roles_from_names(name, role):
+    from rig import part_material, part_role
+
+    assert part_role(name) == role
+    if role == "lash":
+        assert max(part_material(name)[0]) < 0.1  # dark, not skin-coloured
+
+
 def test_obj_without_faces_is_an_error(tmp_path):
     p = tmp_path / "cloud.obj"
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
