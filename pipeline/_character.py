@@ -58,7 +58,7 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
     options = options or CloneOptions()
     # The entry holds the clone's landmark embedding too (what paints its lips and brows), so
     # a cached clone is the clone itself.
-    key = cache_key("clone", __version__, digest, asdict(options), "with its embedding")
+    key = cache_key("clone", __version__, digest, asdict(options), "with its embedding", "parts by role")
     hit = cache.load("clone", key)
     if hit is not None:
         return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]],

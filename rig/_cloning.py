@@ -29,6 +29,7 @@ from physrig import UsageError
 from rig._closest import closest_points
 from rig._correspondence import SurfaceMap, part_groups, surface_map
 from rig._falloff import fade_uncovered
+from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
 from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig
 from rig._transfer import deformation_transfer, local_maps, motion_vector_transfer
@@ -113,12 +114,17 @@ class CloneResult:
     affine: np.ndarray
     warp_residual: float
     seconds: dict = field(default_factory=dict)
+    plan: PartPlan | None = None
 
     @property
     def uncovered(self) -> np.ndarray:
         """Indices of the target vertices the source does not reach (their motion is the
-        covered neighbours' faded out, or none)."""
-        return np.flatnonzero(~self.surface_map.covered)
+        covered neighbours' faded out, or none); the parts that move rigidly or follow the
+        skin are not counted."""
+        uncovered = ~self.surface_map.covered
+        if self.plan is not None:
+            uncovered &= _on_roles(self.rig, self.plan, SURFACE_ROLES)
+        return np.flatnonzero(uncovered)
 
 
 def _transfer_dt(source: Rig, target: Rig, groups: list, D: np.ndarray, maps: np.ndarray, smap: SurfaceMap,
@@ -144,6 +150,13 @@ def _transfer_dt(source: Rig, target: Rig, groups: list, D: np.ndarray, maps: np
     out = deformation_transfer(source, maps, T, TF, tri_of_face, covered, anchor)
     out[:, ~smap.covered] = 0.0
     return out
+
+
+def _on_roles(target: Rig, plan: PartPlan, roles: tuple[str, ...]) -> np.ndarray:
+    """Mask (n,) of the target vertices on parts of ``roles``."""
+    mask = np.zeros(target.n_vertices, dtype=bool)
+    mask[plan.vertices(target, roles)] = True
+    return mask
 
 
 def carry_embedding(embedding: LandmarkEmbedding, source: Rig, warp, target_V: np.ndarray,
@@ -188,7 +201,8 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     T, TF = target.neutral, target.faces
     T_normals, _ = vertex_normals(T, TF)
     centre = D.mean(axis=0)
-    groups = part_groups(source, TF, target.face_part, target.part_names, len(T))
+    plan = plan_parts(source, target, D)
+    groups = part_groups(source, TF, target.face_part, plan.source_part, len(T))
     smap = surface_map(D, source.faces, T, T_normals, groups, centre, options.max_angle_deg, options.max_distance)
     seconds["correspondence"] = time.perf_counter() - clock
 
@@ -197,7 +211,10 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     deltas = motion_vector_transfer(source.deltas, maps, source.faces, smap)
     if options.method == "dt":
         deltas = _transfer_dt(source, target, groups, D, maps, smap, deltas, options)
-    deltas = fade_uncovered(T, TF, deltas, smap.covered, options.fade)
+    deltas = rigid_parts(source, target, plan, D, affine[:, :3], deltas)
+    # Only the surface parts fade; the rigid and following parts' rows are set on their own.
+    deltas = fade_uncovered(T, TF, deltas, smap.covered | ~_on_roles(target, plan, SURFACE_ROLES), options.fade)
+    deltas = follow_skin(target, plan, deltas)
     seconds["transfer"] = time.perf_counter() - clock
 
     target_skin = np.flatnonzero(target.face_part == target.part_names.index(target.skin_part))
@@ -208,4 +225,4 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
         mask = source.embedding.mask
         residual = float(np.sqrt(np.mean(np.sum((P[mask] - embedding.points(T, TF)[mask]) ** 2, axis=1))))
     rig = Rig(T, deltas, list(source.names), TF, target.face_part, list(target.part_names), embedding)
-    return CloneResult(rig, smap, D, affine, residual, seconds)
+    return CloneResult(rig, smap, D, affine, residual, seconds, plan)

@@ -182,17 +182,17 @@ def surface_map(D: np.ndarray, F: np.ndarray, T: np.ndarray, T_normals: np.ndarr
     return SurfaceMap(triangle, bary, distance, method)
 
 
-def part_groups(source: Rig, target_faces: np.ndarray, target_face_part: np.ndarray, target_parts: list[str],
+def part_groups(source: Rig, target_faces: np.ndarray, target_face_part: np.ndarray, source_part: list[int],
                  n_target: int):
-    """Pairs (source face indices, target vertex rows): a target part lands on the source
-    part of the same name, or on the source's skin."""
+    """Pairs (source face indices, target vertex rows): the vertices of target part ``k``
+    land on source part ``source_part[k]`` (``rig._parts.plan_parts``), or on the source's
+    skin where that part has no triangles."""
     vertex_part = np.full(n_target, -1, dtype=np.int64)
-    for k in range(len(target_parts)):
+    for k in range(len(source_part)):
         vertex_part[np.unique(target_faces[target_face_part == k])] = k
     skin = source.part_names.index(source.skin_part)
     groups = {}
-    for k, name in enumerate(target_parts):
-        s = source.part_names.index(name) if name in source.part_names else skin
+    for k, s in enumerate(source_part):
         if not (source.face_part == s).any():
             s = skin
         groups.setdefault(s, []).append(np.flatnonzero(vertex_part == k))

@@ -126,3 +126,71 @@ def extend_neck(V: np.ndarray, F: np.ndarray, face_part: np.ndarray, length: flo
         prev = ring
     F2 = np.concatenate(new_F)
     return np.concatenate(new_V), F2, np.concatenate([face_part, np.zeros(len(F2) - len(F), dtype=face_part.dtype)])
+
+
+#: Upper-lid landmarks of FaceMesh, outer to inner corner, per eye (the character's left first).
+UPPER_LIDS = ((263, 466, 388, 387, 386, 385, 384, 398, 362), (33, 246, 161, 160, 159, 158, 157, 173, 133))
+
+
+def multipart_head(source, deform=smooth_deformation):
+    """A production-style character from the default head: the skin remeshed and reshaped by
+    ``deform``, separate spherical eyeballs (rigidly placed where ``deform`` takes the
+    source's eye centres), teeth in two pieces and the tongue reshaped alike, and lash strips
+    along both upper lids; parts named as artists name them.
+
+    Returns ``(V, F, face_part, names)``: names ``Head, Eyeball_L, Eyeball_R, Teeth, Tongue,
+    Eyelashes``.
+    """
+    skin = source.part_names.index("skin")
+    keep = source.face_part == skin
+    V2, F2, _, _, _ = remesh(source.neutral, source.faces[keep])
+    used = np.unique(F2)
+    remap = np.full(len(V2), -1)
+    remap[used] = np.arange(len(used))
+    Vs, Fs, parts = [deform(V2[used])], [remap[F2]], [np.zeros(len(F2), dtype=np.int64)]
+    # The deformation's rotation at the eyes, for rigid eyeballs.
+    c = source.neutral[source.vertices_of_part("eye_left")].mean(axis=0)
+    J = np.stack([(deform(c[None] + 1e-4 * e) - deform(c[None] - 1e-4 * e))[0] / 2e-4 for e in np.eye(3)], axis=1)
+    U, _, Wt = np.linalg.svd(J)
+    Q = U @ Wt
+    offset = sum(len(v) for v in Vs)
+    for k, part in enumerate(("eye_left", "eye_right", "teeth", "tongue"), start=1):
+        v = source.vertices_of_part(part)
+        local = np.full(source.n_vertices, -1)
+        local[v] = np.arange(len(v))
+        P = source.neutral[v]
+        if part.startswith("eye"):
+            centre = P.mean(axis=0)
+            P = (P - centre) @ Q.T + deform(centre[None])[0]
+        else:
+            P = deform(P)
+        faces = source.faces[source.face_part == source.part_names.index(part)]
+        Vs.append(P)
+        Fs.append(local[faces] + offset)
+        parts.append(np.full(len(faces), k))
+        offset += len(v)
+    marks = deform(source.embedding.points(source.neutral, source.faces))
+    for lid in UPPER_LIDS:
+        root = marks[list(lid)] + Q @ [0.0, 0.0005, 0.0005]
+        tip = root + Q @ [0.0, 0.0025, 0.0045]
+        n = len(root)
+        Vs.append(np.concatenate([root, tip]))
+        i = offset + np.arange(n - 1)
+        strip = np.concatenate([np.stack([i, i + 1, i + n + 1], 1), np.stack([i, i + n + 1, i + n], 1)])
+        a, b, c = (Vs[-1][strip[0, j] - offset] for j in range(3))
+        if (Q.T @ np.cross(b - a, c - a))[2] < 0:  # face forward whichever way the lid runs
+            strip = strip[:, ::-1]
+        Fs.append(strip)
+        parts.append(np.full(2 * (n - 1), 5))
+        offset += 2 * n
+    names = ["Head", "Eyeball_L", "Eyeball_R", "Teeth", "Tongue", "Eyelashes"]
+    return np.concatenate(Vs), np.concatenate(Fs), np.concatenate(parts), names
+
+
+def write_obj(path, V, F, face_part, names, scale=1.0) -> None:
+    """An OBJ with an object (``o``) and a material (``usemtl``) per part, as DCC tools export."""
+    lines = [f"v {x * scale:.6f} {y * scale:.6f} {z * scale:.6f}" for x, y, z in V]
+    for k, name in enumerate(names):
+        lines += [f"o {name}", f"usemtl {name}_mat"]
+        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F[face_part == k]]
+    path.write_text("\n".join(lines) + "\n")

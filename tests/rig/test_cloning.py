@@ -43,9 +43,18 @@ def _remeshed(source, A, b):
     return target, truth
 
 
-def _relative_rms(result, truth):
-    err = result.rig.deltas - truth
-    return np.sqrt((err ** 2).sum(axis=(1, 2)) / np.maximum((truth ** 2).sum(axis=(1, 2)), 1e-30))
+def _surface(rig):
+    """The vertices that move by transfer (skin and tongue); eyes and teeth turn rigidly."""
+    return np.union1d(rig.vertices_of_part("skin"), rig.vertices_of_part("tongue"))
+
+
+def _relative_rms(result, truth, rows=slice(None)):
+    err = result.rig.deltas[:, rows] - truth[:, rows]
+    return np.sqrt((err ** 2).sum(axis=(1, 2)) / np.maximum((truth[:, rows] ** 2).sum(axis=(1, 2)), 1e-30))
+
+
+def _angle(R):
+    return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
 
 
 @pytest.mark.parametrize("method", ["mvt", "dt"])
@@ -53,7 +62,12 @@ def test_target_equal_to_source_gets_the_source_deltas(source, method):
     P = _points(source)
     result = clone_rig(source, source, P, P, CloneOptions(method=method))
     assert len(result.uncovered) == 0
-    np.testing.assert_allclose(result.rig.deltas, source.deltas, rtol=0, atol=1e-9)
+    surface = np.union1d(source.vertices_of_part("skin"), source.vertices_of_part("tongue"))
+    np.testing.assert_allclose(result.rig.deltas[:, surface], source.deltas[:, surface], rtol=0, atol=1e-6)
+    # Eyes and teeth move by the rigid fit of the source's motion, which its linear shapes
+    # follow only to first order: within 2% of the teeth's 31 mm in jawOpen.
+    rigid = np.setdiff1d(np.arange(source.n_vertices), surface)
+    np.testing.assert_allclose(result.rig.deltas[:, rigid], source.deltas[:, rigid], rtol=0, atol=7e-4)
     assert result.rig.names == source.names
 
 
@@ -62,8 +76,17 @@ def test_affine_remeshed_target_gets_the_mapped_deltas(source):
     target, truth = _remeshed(source, A, b)
     result = clone_rig(source, target, _points(source), _points(source) @ A.T + b)
     assert len(result.uncovered) == 0
-    rel = _relative_rms(result, truth)
+    rel = _relative_rms(result, truth, _surface(target))
     assert rel.max() <= 0.02, (source.names[int(rel.argmax())], rel.max())
+    # The eyeballs turn rigidly through the source's angles (an affine map would shear them).
+    from rig._parts import rigid_motions
+
+    for part in ("eye_left", "eye_right"):
+        sv, tv = source.vertices_of_part(part), target.vertices_of_part(part)
+        moved = np.abs(source.deltas[:, sv]).max(axis=(1, 2)) > 0
+        R_s = rigid_motions(source.neutral[sv], source.deltas[moved][:, sv])[0]
+        R_t = rigid_motions(target.neutral[tv], result.rig.deltas[moved][:, tv])[0]
+        np.testing.assert_allclose(_angle(R_t), _angle(R_s), rtol=0.02)
     # The warp reproduces an affine map exactly (its polynomial part).
     np.testing.assert_allclose(result.deformed_source, source.neutral @ A.T + b, atol=1e-9)
     np.testing.assert_allclose(result.affine, np.hstack([A, b[:, None]]), atol=1e-9)
@@ -75,8 +98,9 @@ def test_deformation_transfer_on_the_affine_remeshed_target(source):
     A, b = _affine()
     target, truth = _remeshed(source, A, b)
     result = clone_rig(source, target, _points(source), _points(source) @ A.T + b, CloneOptions(method="dt"))
-    err = result.rig.deltas - truth
-    assert np.sqrt((err ** 2).sum() / (truth ** 2).sum()) <= 0.03
+    rows = _surface(target)
+    err = result.rig.deltas[:, rows] - truth[:, rows]
+    assert np.sqrt((err ** 2).sum() / (truth[:, rows] ** 2).sum()) <= 0.03
 
 
 def test_the_papers_surface_frames_are_exact_for_a_similarity(source):
@@ -88,7 +112,7 @@ def test_the_papers_surface_frames_are_exact_for_a_similarity(source):
     b = np.array([0.0, 0.05, 0.0])
     target, truth = _remeshed(source, A, b)
     result = clone_rig(source, target, _points(source), _points(source) @ A.T + b, CloneOptions(frames="surface"))
-    assert _relative_rms(result, truth).max() <= 1e-6
+    assert _relative_rms(result, truth, _surface(target)).max() <= 1e-6
 
 
 def test_local_maps_are_the_affine_map():
@@ -135,7 +159,8 @@ def test_target_vertices_the_source_does_not_cover_get_no_motion(source):
     result = clone_rig(source, target, P, P)
     np.testing.assert_array_equal(result.uncovered, [n, n + 1, n + 2])
     assert np.abs(result.rig.deltas[:, n:]).max() == 0.0
-    np.testing.assert_allclose(result.rig.deltas[:, :n], source.deltas, atol=1e-9)
+    rows = _surface(source)
+    np.testing.assert_allclose(result.rig.deltas[:, rows], source.deltas[:, rows], atol=1e-9)
 
 
 def test_non_manifold_target_is_handled(source):
@@ -148,7 +173,8 @@ def test_non_manifold_target_is_handled(source):
     target = Rig(V, np.zeros((0, len(V), 3)), [], F, np.append(source.face_part, 0), source.part_names)
     P = _points(source)
     result = clone_rig(source, target, P, P)
-    np.testing.assert_allclose(result.rig.deltas[:, :n], source.deltas, atol=1e-9)
+    rows = _surface(source)
+    np.testing.assert_allclose(result.rig.deltas[:, rows], source.deltas[:, rows], atol=1e-9)
     assert np.isfinite(result.rig.deltas[:, n]).all()
     dt = clone_rig(source, target, P, P, CloneOptions(method="dt"))
     assert np.abs(dt.rig.deltas[:, :n] - source.deltas).max() < 1e-3
@@ -231,3 +257,64 @@ def test_fade_is_harmonic_and_reaches_zero_at_its_radius():
     np.testing.assert_allclose(out[0, :, 2], smootherstep(1 - V[:, 0] / 8.0), atol=1e-12)
     assert (out[0, V[:, 0] >= 8, 2] == 0).all()
     assert smootherstep(np.array([0.0, 0.5, 1.0])).tolist() == [0.0, 0.5, 1.0]
+
+
+@pytest.fixture(scope="module")
+def multipart(source):
+    from tests.characters import multipart_head, smooth_deformation
+
+    V, F, part, names = multipart_head(source)
+    target = Rig(V, np.zeros((0, len(V), 3)), [], F, part, names)
+    return target, clone_rig(source, target, _points(source), smooth_deformation(_points(source)))
+
+
+def test_multipart_character_parts_get_their_roles(multipart, source):
+    target, result = multipart
+    assert result.plan.role == ["skin", "eye", "eye", "teeth", "tongue", "lash"]
+    assert [source.part_names[s] for s in result.plan.source_part] == [
+        "skin", "eye_left", "eye_right", "teeth", "tongue", "skin"]
+    assert len(result.uncovered) == 0
+
+
+def test_multipart_eyeballs_turn_about_their_own_centres(multipart, source):
+    """eyeLook* turns the eyeball of its side by the source's angle (within 10%), rigidly,
+    and leaves the other eye still."""
+    from rig._parts import rigid_motions
+
+    target, result = multipart
+    for shape, moved, still in (("eyeLookUpLeft", "Eyeball_L", "Eyeball_R"), ("eyeLookInRight", "Eyeball_R", "Eyeball_L")):
+        k = source.names.index(shape)
+        sv = source.vertices_of_part("eye_left" if moved.endswith("L") else "eye_right")
+        tv = target.vertices_of_part(moved)
+        R_s, t_s, _ = rigid_motions(source.neutral[sv], source.deltas[[k]][:, sv])
+        R_t, t, _ = rigid_motions(target.neutral[tv], result.rig.deltas[[k]][:, tv])
+        assert abs(_angle(R_t)[0] - _angle(R_s)[0]) <= 0.1 * _angle(R_s)[0]
+        # About its own centre: the eyeball travels no farther than the source's does.
+        assert np.linalg.norm(t) <= 1.2 * np.linalg.norm(t_s) + 1e-5
+        assert np.abs(result.rig.deltas[k, target.vertices_of_part(still)]).max() == 0.0
+
+
+def test_multipart_teeth_follow_the_jaw_and_lashes_the_lids(multipart, source):
+    from rig._parts import rigid_motions
+    from tests.characters import UPPER_LIDS
+
+    target, result = multipart
+    jaw = source.names.index("jawOpen")
+    teeth = target.vertices_of_part("Teeth")
+    motion = np.linalg.norm(result.rig.deltas[jaw, teeth], axis=1)
+    lower, upper = teeth[motion > 0.005], teeth[motion <= 0.005]
+    assert len(lower) and len(upper)  # the lower teeth move with the jaw, the upper ones stay
+    assert motion[motion <= 0.005].max() == 0.0
+    src_teeth = source.vertices_of_part("teeth")
+    src_lower = src_teeth[np.linalg.norm(source.deltas[jaw, src_teeth], axis=1) > 0.005]
+    R_s = rigid_motions(source.neutral[src_lower], source.deltas[[jaw]][:, src_lower])[0]
+    R_t = rigid_motions(target.neutral[lower], result.rig.deltas[[jaw]][:, lower])[0]
+    np.testing.assert_allclose(_angle(R_t), _angle(R_s), rtol=0.1)
+    # A blink carries the lashes' roots down with the lid: as far as the lid points they sit on.
+    blink = source.names.index("eyeBlinkLeft")
+    lashes = target.vertices_of_part("Eyelashes")
+    roots = lashes[: len(UPPER_LIDS[0])]
+    lid = result.rig.embedding.points(target.neutral + result.rig.deltas[blink], target.faces)[list(UPPER_LIDS[0])]
+    lid0 = result.rig.embedding.points(target.neutral, target.faces)[list(UPPER_LIDS[0])]
+    np.testing.assert_allclose(result.rig.deltas[blink, roots, 1], (lid - lid0)[:, 1], atol=0.0015)
+    assert (lid - lid0)[:, 1].min() < -0.005
