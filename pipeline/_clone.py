@@ -214,9 +214,9 @@ def check_alignment(result, path: Path) -> None:
         )
 
 
-def run_clone(config: CloneConfig):
+def run_clone(config: CloneConfig, say=lambda line: None):
     """Clone, write the rig (and the preview); returns the :class:`rig.CloneResult` and the
-    number of correspondences used."""
+    number of correspondences used. ``say`` gets a line as each stage starts."""
     from physrig.io import check_writable
     from pipeline._assets import default_rig_path
     from pipeline import ensure_embedding
@@ -230,9 +230,12 @@ def run_clone(config: CloneConfig):
     source = ensure_embedding(load_rig(config.rig if config.rig is not None else default_rig_path()))
     target = load_target(config.target, config.scale, config.up, config.forward)
     check_target(target, config.target)
+    parts = ", ".join(target.part_names)
+    say(f"{config.target}: {target.n_vertices} vertices in {len(target.part_names)} part(s) ({parts})")
     if config.correspondences is not None:
         src, tgt = read_correspondences(config.correspondences, source, target, config.scale, config.up, config.forward)
     else:
+        say("correspondences: tracking the face on renders of the target")
         try:
             src, tgt, _ = auto_correspondences(source, target)
         except NoFaceError as exc:
@@ -245,10 +248,12 @@ def run_clone(config: CloneConfig):
                 f"only {len(src)} stable landmarks were found on {config.target}; give the pairs in a JSON file "
                 "(--correspondences)"
             )
+    say(f"cloning {len(source.names)} shapes by {config.method} from {len(src)} correspondences")
     result = clone_rig(source, target, src, tgt, options)
     check_alignment(result, config.target)
     save_rig(config.output, result.rig)
     if config.preview is not None:
+        say(f"rendering the preview {config.preview}")
         from pipeline._preview import PreviewConfig, run_preview
 
         run_preview(PreviewConfig(output=config.preview), rigs=[source, result.rig])

@@ -97,9 +97,12 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
                 "rig that looks like a face and faces +Z (Y up); give the landmarks in a JSON file instead"
             )
         stack = np.stack(estimates)  # (views, 478, 3), NaN where the landmark fell off the surface
-        combined = np.nanmedian(stack, axis=0)
+        with warnings.catch_warnings():
+            # A landmark in an eye or mouth hole is NaN in every view: it is marked missing below.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            combined = np.nanmedian(stack, axis=0)
+            spread = np.nanmedian(np.linalg.norm(stack - combined, axis=2), axis=0)
         missing = ~np.isfinite(combined).all(axis=1)
-        spread = np.nanmedian(np.linalg.norm(stack - combined, axis=2), axis=0)
         tri, bary = closest_points(rig.neutral, rig.faces, np.where(missing[:, None], 0.0, combined))
         mask = ~missing
         contour = np.zeros(len(mask), dtype=bool)

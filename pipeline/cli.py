@@ -75,12 +75,14 @@ def _cmd_clone(args) -> int:
         preview=args.preview, method=args.method, frames=args.frames, kernel=args.kernel, scale=args.scale,
         up=args.up, forward=args.forward, max_distance=args.max_distance, fade=args.fade,
     )
-    result, pairs = run_clone(config)
+    result, pairs = run_clone(config, say=lambda line: print(f"physrig clone: {line}", flush=True))
     rig, uncovered = result.rig, result.uncovered
     steps = ", ".join(f"{k} {v:.2f}" for k, v in result.seconds.items())
     print(f"wrote {config.output}: {len(rig.names)} shapes on {rig.n_vertices} vertices by {config.method} from "
           f"{pairs} correspondences; landmarks {1000 * result.warp_residual:.1f} mm from the surface (RMS); "
           f"seconds: {steps}")
+    if result.plan is not None and len(rig.part_names) > 1:
+        print("parts: " + ", ".join(f"{name} ({role})" for name, role in zip(rig.part_names, result.plan.role)))
     if len(uncovered):
         shown = ", ".join(map(str, uncovered[:12])) + (" ..." if len(uncovered) > 12 else "")
         print(f"physrig clone: warning: {len(uncovered)} target vertices are farther than {config.max_distance} m from "

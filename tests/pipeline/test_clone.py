@@ -175,3 +175,36 @@ def test_target_with_no_faces(physrig, tmp_path):
     obj = tmp_path / "points.obj"
     obj.write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\n")
     assert_clean_failure(physrig("clone", "--target", obj, "-o", tmp_path / "x.glb"), "no faces|no triangles")
+
+
+def test_multipart_character_in_centimetres_keeps_its_parts(physrig, default_rig, tmp_path):
+    """A DCC-style OBJ (objects and materials per part, centimetres) through the command:
+    the parts come back by name in the GLB, each with its own material (eyes with the iris
+    texture, dark lashes), the eyes turn and the lower teeth follow the jaw."""
+    from pipeline import ensure_embedding
+    from rig import read_glb
+    from tests.characters import multipart_head, write_obj
+
+    V, F, part, names = multipart_head(ensure_embedding(default_rig))
+    obj = tmp_path / "head.obj"
+    write_obj(obj, V, F, part, names, scale=100.0)
+    out = tmp_path / "head_rig.glb"
+    proc = physrig("clone", "--target", obj, "--scale", "0.01", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "Warning" not in proc.stderr and "RuntimeWarning" not in proc.stderr
+    assert "parts: Head (skin), Eyeball_L (eye), Eyeball_R (eye), Teeth (teeth), Tongue (tongue), Eyelashes (lash)" \
+        in proc.stdout
+    rig = read_glb(out)
+    assert rig.part_names == names
+    blob = out.read_bytes()
+    gltf = json.loads(blob[20:20 + int.from_bytes(blob[12:16], "little")])
+    materials = {m["name"]: m["pbrMetallicRoughness"] for m in gltf["materials"]}
+    assert list(materials) == names
+    assert "baseColorTexture" in materials["Eyeball_L"] and "baseColorTexture" in materials["Eyeball_R"]
+    assert max(materials["Eyelashes"]["baseColorFactor"][:3]) < 0.1
+    assert materials["Head"]["baseColorFactor"] != materials["Teeth"]["baseColorFactor"]
+    look = _shape(rig, eyeLookUpLeft=1) - rig.neutral
+    assert np.linalg.norm(look[rig.vertices_of_part("Eyeball_L")], axis=1).max() > 0.002
+    assert np.abs(look[rig.vertices_of_part("Eyeball_R")]).max() == 0.0
+    jaw = np.linalg.norm((_shape(rig, jawOpen=1) - rig.neutral)[rig.vertices_of_part("Teeth")], axis=1)
+    assert jaw.max() > 0.02 and jaw.min() == 0.0
