@@ -1,14 +1,31 @@
-"""Expression cloning: time and exactness of motion-vector transfer (the method of
-Dinghuang Ji's Physical based Rigging, with principal or the paper's surface frames) against deformation transfer, side by side.
+"""Expression cloning: what a user of ``physrig clone`` sees on test characters, and the
+time, with deformation transfer beside motion-vector transfer (the method of Dinghuang Ji's
+Physical based Rigging, with principal or the paper's surface frames).
 
-    .venv/bin/python benchmarks/clone.py [--repeats 5]
+    .venv/bin/python benchmarks/clone.py [--repeats 3] [--targets self,affine,...]
 
-Two targets made from the default head, where the exact answer is known:
-``self`` (the head itself: the deltas must come back unchanged) and ``affine`` (the head
-under a non-uniform scale, shear and rotation, remeshed by √3-subdivision so no vertex is
-a source vertex: the deltas must be A·delta interpolated). Prints for each method the
-median seconds for all 52 shapes (warp, dense correspondence and transfer), each step's
-share, and the error (max |Δ| for self, relative RMS over all shapes for affine).
+Test characters, all made from real meshes (tests/characters.py):
+
+- ``self``: the default head itself; the deltas must come back (surface parts exactly).
+- ``affine``: the head under a non-uniform scale, shear and rotation, remeshed by
+  √3-subdivision so no vertex is a source vertex: the deltas must be A·δ.
+- ``smooth``: the head remeshed and carried by a known smooth, non-affine deformation φ
+  (a wider jaw, a fuller nose, a twist): the right answer is φ(x + δ) − φ(x).
+- ``chin``: a double chin 3 cm out, beyond the source's reach: the motion must fade.
+- ``multipart``: a production-style character (skin remeshed and reshaped, spherical
+  eyeballs, two-piece teeth, tongue, lash strips; 13k vertices).
+- ``canonical``: MediaPipe's canonical face (468 vertices, eye and mouth holes), through
+  the command's own automatic correspondences.
+
+For every target and method it prints: the median seconds of ``clone_rig`` (correspondences
+given); the shape flipping most triangles (by their share of the surface's area, so that
+meshes of other resolutions compare) against the source's own for it (the goal: no more than
+110%); the largest motion of a vertex joined to a still one (goal ≤ 1 mm;
+the default head's own shapes have 1.96 mm at the blink's lid edge); and, where the right
+answer is known, the median cosine and norm ratio over the vertices moving more than a
+fifth of the shape's largest motion (the worst shape's). For ``multipart`` also the eyes'
+turn against the source's and the teeth's jawOpen; last, the whole command (automatic
+correspondences, writing the GLB) on the ``multipart`` OBJ.
 """
 
 from __future__ import annotations
@@ -16,53 +33,202 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+#: Stable landmarks used as given correspondences (eye and mouth corners, nose, brows, chin, cheeks).
+IDS = [33, 133, 362, 263, 1, 6, 168, 48, 278, 61, 291, 0, 17, 152, 10, 70, 105, 336, 334, 50, 280]
+
+
+def edges(F: np.ndarray) -> np.ndarray:
+    return np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+
+
+def flips(V: np.ndarray, F: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per shape (K,): the triangles whose normal turns more than 90 degrees at weight 1, and
+    their share of the mesh's area in parts per million (comparable across resolutions)."""
+    def normals(X):
+        return np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+
+    n0 = normals(V)
+    area = np.linalg.norm(n0, axis=1)
+    flipped = np.array([(normals(V + d) * n0).sum(axis=1) < 0 for d in deltas])
+    return flipped.sum(axis=1), 1e6 * (flipped * area).sum(axis=1) / area.sum()
+
+
+def still_step(F: np.ndarray, deltas: np.ndarray) -> tuple[float, int]:
+    """The largest motion of a vertex joined by an edge to a still one, and its shape."""
+    e = edges(F)
+    n = np.linalg.norm(deltas, axis=2)
+    z = n == 0
+    m = np.where(z[:, e[:, 0]] ^ z[:, e[:, 1]], np.maximum(n[:, e[:, 0]], n[:, e[:, 1]]), 0.0)
+    per_shape = m.max(axis=1)
+    return float(per_shape.max()), int(per_shape.argmax())
+
+
+def against_truth(deltas: np.ndarray, truth: np.ndarray, rows: np.ndarray):
+    """Per shape: median cosine and norm ratio over the rows moving > 20% of the truth's largest."""
+    cos, ratio = [], []
+    for d, t in zip(deltas[:, rows], truth[:, rows]):
+        nt = np.linalg.norm(t, axis=1)
+        if nt.max() == 0:
+            cos.append(np.nan)
+            ratio.append(np.nan)
+            continue
+        m = nt > 0.2 * nt.max()
+        nd = np.linalg.norm(d[m], axis=1)
+        cos.append(float(np.median((d[m] * t[m]).sum(axis=1) / np.maximum(nd * nt[m], 1e-30))))
+        ratio.append(float(np.linalg.norm(d[m]) / np.linalg.norm(t[m])))
+    return np.array(cos), np.array(ratio)
+
+
+def angle(R: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
+
+def targets(source, names):
+    """name -> (target rig, source points, target points, truth or None, surface rows)."""
+    from rig import Rig
+    from rig._mesh import vertex_normals
+    from tests.characters import deformed_target, multipart_head, smooth_deformation
+
+    P = source.embedding.points(source.neutral, source.faces)[IDS]
+    surface = lambda rig: np.unique(rig.faces[np.isin(rig.face_part, [  # noqa: E731
+        k for k, p in enumerate(rig.part_names) if p in ("skin", "tongue", "Head", "Tongue")])])
+    out = {}
+    if "self" in names:
+        out["self"] = (source, P, P, source.deltas, surface(source))
+    if "affine" in names:
+        th = np.radians(20.0)
+        R = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
+        A = R @ np.array([[1.15, 0.12, 0.0], [0.0, 0.9, 0.08], [0.05, 0.0, 1.05]])
+        b = np.array([0.01, -0.02, 0.03])
+        target, truth = deformed_target(source, lambda X: X @ A.T + b)
+        out["affine"] = (target, P, P @ A.T + b, truth, surface(target))
+    if "smooth" in names:
+        target, truth = deformed_target(source)
+        out["smooth"] = (target, P, smooth_deformation(P), truth, surface(target))
+    if "chin" in names:
+        V = source.neutral.copy()
+        N, _ = vertex_normals(V, source.faces)
+        skin = source.vertices_of_part("skin")
+        V[skin] += 0.03 * np.exp(-np.sum((V[skin] - [0, -0.115, 0.04]) ** 2, axis=1) / (2 * 0.025 ** 2))[:, None] * N[skin]
+        out["chin"] = (Rig(V, np.zeros((0, len(V), 3)), [], source.faces, source.face_part, source.part_names),
+                       P, P, None, None)
+    if "multipart" in names:
+        V, F, part, pnames = multipart_head(source)
+        out["multipart"] = (Rig(V, np.zeros((0, len(V), 3)), [], F, part, pnames), P, smooth_deformation(P), None, None)
+    return out
+
+
+def canonical_case(source):
+    """MediaPipe's canonical face with the command's automatic correspondences."""
+    from physrig.paths import face_model_dir
+    from pipeline._clone import auto_correspondences
+    from rig import Rig
+    from tracking import canonical_face
+
+    V, F = canonical_face(face_model_dir())
+    target = Rig(V * 0.01, np.zeros((0, len(V), 3)), [], F)
+    src, tgt, _ = auto_correspondences(source, target)
+    return target, src, tgt, None, None
+
+
+def multipart_figures(source, result) -> str:
+    from rig._parts import rigid_motions
+
+    rig = result.rig
+    turns = []
+    for shape, s_part, t_part in (("eyeLookUpLeft", "eye_left", "Eyeball_L"), ("eyeLookOutRight", "eye_right", "Eyeball_R")):
+        k = source.names.index(shape)
+        sv, tv = source.vertices_of_part(s_part), rig.vertices_of_part(t_part)
+        a = angle(rigid_motions(source.neutral[sv], source.deltas[[k]][:, sv])[0])[0]
+        b = angle(rigid_motions(rig.neutral[tv], rig.deltas[[k]][:, tv])[0])[0]
+        turns.append(f"{shape} {b:.2f} deg (source {a:.2f})")
+    k = source.names.index("jawOpen")
+    teeth = np.linalg.norm(rig.deltas[k, rig.vertices_of_part("Teeth")], axis=1)
+    moving = teeth > 0
+    return (f"           eyes: {'; '.join(turns)}; teeth in jawOpen: {moving.sum()} of {len(teeth)} vertices move "
+            f"(up to {1000 * teeth.max():.1f} mm), {(~moving).sum()} stay; roles {result.plan.role}")
+
+
+def command_run(source) -> str:
+    """The whole ``physrig clone`` on the multipart OBJ in centimetres (median of 1: it is long)."""
+    from tests.characters import multipart_head, write_obj
+
+    with tempfile.TemporaryDirectory() as tmp:
+        V, F, part, names = multipart_head(source)
+        obj = Path(tmp) / "head.obj"
+        write_obj(obj, V, F, part, names, scale=100.0)
+        t0 = time.perf_counter()
+        proc = subprocess.run([str(ROOT / ".venv/bin/physrig"), "clone", "--target", str(obj), "--scale", "0.01",
+                               "-o", str(Path(tmp) / "head.glb")], capture_output=True, text=True)
+        seconds = time.perf_counter() - t0
+    if proc.returncode != 0:
+        return f"command failed: {proc.stderr.strip()}"
+    warned = [ln for ln in proc.stderr.splitlines() if "Warning" in ln]
+    return (f"physrig clone on the multipart OBJ ({len(V)} vertices, automatic correspondences, GLB written): "
+            f"{seconds:.1f} s; library warnings: {len(warned)}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--targets", default="self,affine,smooth,chin,multipart,canonical")
     args = ap.parse_args()
-    from pipeline import default_rig_path
-    from pipeline import ensure_embedding
-    from rig import CloneOptions, Rig, clone_rig, load_rig
-    from tests.characters import remesh
+    from pipeline import default_rig_path, ensure_embedding
+    from rig import CloneOptions, clone_rig, load_rig
 
+    names = args.targets.split(",")
     source = ensure_embedding(load_rig(default_rig_path()))
-    ids = [33, 133, 362, 263, 1, 6, 168, 48, 278, 61, 291, 0, 17, 152, 10, 70, 105, 336, 334, 50, 280]
-    P = source.embedding.points(source.neutral, source.faces)[ids]
-    th = np.radians(20.0)
-    R = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
-    A = R @ np.array([[1.15, 0.12, 0.0], [0.0, 0.9, 0.08], [0.05, 0.0, 1.05]])
-    b = np.array([0.01, -0.02, 0.03])
-    V2, F2, tri, bary, face_of = remesh(source.neutral, source.faces)
-    affine = Rig(V2 @ A.T + b, np.zeros((0, len(V2), 3)), [], F2, source.face_part[face_of], source.part_names)
-    truth = np.einsum("ij,kijl->kil", bary, source.deltas[:, source.faces[tri]]) @ A.T
-    cases = {
-        "self": (source, P, lambda d: f"max |error| {np.abs(d - source.deltas).max():.2e} m"),
-        "affine": (affine, P @ A.T + b,
-                   lambda d: f"relative RMS {np.sqrt(((d - truth) ** 2).sum() / (truth ** 2).sum()):.2e}"),
-    }
-    methods = {"mvt (principal frames)": CloneOptions(), "mvt (the paper's surface frames)": CloneOptions(frames="surface"),
-               "dt (Sumner & Popović)": CloneOptions(method="dt")}
-    print(f"{os.cpu_count()} cores; source {source.n_vertices} vertices, {len(source.names)} shapes; "
-          f"affine target {len(V2)} vertices; median of {args.repeats}")
-    for case, (target, Q, error) in cases.items():
+    own_flips, own_area = flips(source.neutral, source.faces, source.deltas)
+    own_step, own_shape = still_step(source.faces, source.deltas)
+    cases = targets(source, names)
+    if "canonical" in names:
+        cases["canonical"] = canonical_case(source)
+    methods = {"mvt": CloneOptions(), "mvt-surface": CloneOptions(frames="surface"), "dt": CloneOptions(method="dt")}
+    print(f"{os.cpu_count()} cores; source {source.n_vertices} vertices, {len(source.names)} shapes; median of "
+          f"{args.repeats}; the source's own largest step beside a still vertex {1000 * own_step:.2f} mm "
+          f"({source.names[own_shape]})")
+    for case, (target, Q_src, Q_tgt, truth, rows) in cases.items():
+        print(f"{case}: {target.n_vertices} vertices, {len(target.faces)} triangles, parts {target.part_names}")
         for label, options in methods.items():
-            times, steps = [], []
+            times = []
             for _ in range(args.repeats):
                 t0 = time.perf_counter()
-                result = clone_rig(source, target, P, Q, options)
+                result = clone_rig(source, target, Q_src, Q_tgt, options)
                 times.append(time.perf_counter() - t0)
-                steps.append(result.seconds)
-            share = ", ".join(f"{k} {statistics.median(s[k] for s in steps):.2f}" for k in steps[0])
-            print(f"{case:6s} {label:28s} {statistics.median(times):6.2f} s ({share}); {error(result.rig.deltas)}")
+            d = result.rig.deltas
+            f, fa = flips(target.neutral, target.faces, d)
+            worst = int(np.argmax(fa - 1.1 * own_area))
+            jaw = source.names.index("jawOpen")
+            step, step_shape = still_step(target.faces, d)
+            line = (f"  {label:12s} {statistics.median(times):5.2f} s; flipped triangles (area ppm): worst "
+                    f"{source.names[worst]} {f[worst]} ({fa[worst]:.0f}; source {own_flips[worst]}, {own_area[worst]:.0f}), "
+                    f"jawOpen {f[jaw]} ({fa[jaw]:.0f}; source {own_flips[jaw]}, {own_area[jaw]:.0f}), "
+                    f"{int((fa > 1.1 * own_area + 1e-9).sum())} shapes over 110% of the source's area;\n"
+                    f"               still-vertex step {1000 * step:.2f} mm ({source.names[step_shape]}); "
+                    f"uncovered {len(result.uncovered)}")
+            if truth is not None:
+                cos, norm = against_truth(d, truth, rows)
+                ok = np.isfinite(cos)
+                kc, kr = np.nanargmin(cos), np.nanargmax(np.abs(np.log(norm)))
+                line += (f"\n               against the truth: cosine median {np.median(cos[ok]):.3f}, worst "
+                         f"{source.names[kc]} {cos[kc]:.3f}; norm ratio {np.nanmin(norm):.3f}-{np.nanmax(norm):.3f} "
+                         f"(worst {source.names[kr]} {norm[kr]:.3f})")
+            print(line)
+            if case == "multipart" and label == "mvt":
+                print(multipart_figures(source, result))
+    if "multipart" in names:
+        print(command_run(source))
 
 
 if __name__ == "__main__":

@@ -12,8 +12,8 @@ nearest most of its vertices on the warped source. Then
   (a least-squares rigid fit of its motion), carried into the target's frame, about the
   target eyeball's own centre (a sphere fitted to its vertices), so gaze angles are kept
   whatever the eye's size or placement;
-- **teeth** (gums with them) move rigidly with the source's teeth piece nearest each vertex
-  (upper teeth stay, lower teeth follow the jaw);
+- **teeth** (gums with them) move rigidly, each connected piece with the source's teeth piece
+  nearest most of its vertices (upper teeth stay, lower teeth follow the jaw);
 - **lash** and **attach** parts (lashes, brows, the lids' wet films) follow the target's
   skin: each vertex moves as the nearest point of the cloned skin.
 """
@@ -162,11 +162,15 @@ def rigid_parts(source: Rig, target: Rig, plan: PartPlan, D: np.ndarray, A: np.n
             centre = sphere_centre(target.neutral[np.unique(target.faces[np.isin(target.face_part, side)])])
             out[:, tv] = _carried(R, t, target.neutral[tv], centre, A, np.abs(source.deltas[:, sv]).max(axis=(1, 2)) > 0)
             continue
-        # Teeth: each target vertex moves with the source's teeth piece nearest it.
+        # Teeth: each target piece moves with the source's teeth piece nearest most of its
+        # vertices (so a lower tooth near the bite does not go with the upper teeth).
         piece = _pieces(source.faces, sv, len(source.neutral))
-        nearest = sv[cKDTree(D[sv]).query(target.neutral[tv])[1]]
-        for label in np.unique(piece[nearest]):
-            rows = tv[piece[nearest] == label]
+        nearest = piece[sv[cKDTree(D[sv]).query(target.neutral[tv])[1]]]
+        own = _pieces(target.faces, tv, target.n_vertices)[tv]
+        vote = {p: np.bincount(nearest[own == p]).argmax() for p in np.unique(own)}
+        chosen = np.array([vote[p] for p in own])
+        for label in np.unique(chosen):
+            rows = tv[chosen == label]
             pv = np.flatnonzero(piece == label)
             R, t, _ = rigid_motions(source.neutral[pv], source.deltas[:, pv])
             moving = np.abs(source.deltas[:, pv]).max(axis=(1, 2)) > 0
