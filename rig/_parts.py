@@ -15,7 +15,8 @@ nearest most of its vertices on the warped source. Then
 - **teeth** (gums with them) move rigidly, each connected piece with the source's teeth piece
   nearest most of its vertices (upper teeth stay, lower teeth follow the jaw);
 - **lash** and **attach** parts (lashes, brows, the lids' wet films) follow the target's
-  skin: each vertex moves as the nearest point of the cloned skin.
+  cloned skin: an attach vertex as its nearest skin point, a lash vertex as the skin point
+  under its nearest root, so strands ride the lids unbent.
 """
 
 from __future__ import annotations
@@ -178,15 +179,29 @@ def rigid_parts(source: Rig, target: Rig, plan: PartPlan, D: np.ndarray, A: np.n
     return out
 
 
-def follow_skin(target: Rig, plan: PartPlan, deltas: np.ndarray) -> np.ndarray:
-    """``deltas`` with the lash and attach parts' rows moving as the nearest point of the
-    target's skin parts."""
+def follow_skin(target: Rig, plan: PartPlan, deltas: np.ndarray, root_gap: float = 0.001) -> np.ndarray:
+    """``deltas`` with the lash and attach parts' rows moving with the target's skin parts: an
+    attach vertex (a film on the skin) as its nearest skin point; a lash vertex as the skin
+    point under the root nearest it (its piece's vertices no more than ``root_gap`` metres
+    farther from the skin than the piece's nearest), so a strand keeps its shape as the lid
+    carries it."""
     follow = plan.vertices(target, ("lash", "attach"))
     skin_faces = np.flatnonzero(np.isin(target.face_part, [k for k, r in enumerate(plan.role) if r == "skin"]))
     out = np.array(deltas, copy=True)
     if len(follow) == 0 or len(skin_faces) == 0:
         return out
-    tri, bary = closest_points(target.neutral, target.faces[skin_faces], target.neutral[follow])
+    P = target.neutral[follow]
+    tri, bary = closest_points(target.neutral, target.faces[skin_faces], P)
     corners = target.faces[skin_faces[tri]]
+    gap = np.linalg.norm(np.einsum("nc,ncj->nj", bary, target.neutral[corners]) - P, axis=1)
+    lash = np.isin(follow, plan.vertices(target, ("lash",)))
+    if lash.any():
+        piece = _pieces(target.faces, follow[lash], target.n_vertices)[follow]
+        nearest = {p: gap[lash & (piece == p)].min() for p in np.unique(piece[lash])}
+        root = lash & np.array([l and g <= nearest[p] + root_gap for l, g, p in zip(lash, gap, piece)])
+        roots = np.flatnonzero(root)
+        anchor = np.arange(len(follow))
+        anchor[lash] = roots[cKDTree(P[roots]).query(P[lash])[1]]
+        corners, bary = corners[anchor], bary[anchor]
     out[:, follow] = np.einsum("nc,kncj->knj", bary, deltas[:, corners])
     return out

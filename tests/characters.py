@@ -128,8 +128,8 @@ def extend_neck(V: np.ndarray, F: np.ndarray, face_part: np.ndarray, length: flo
     return np.concatenate(new_V), F2, np.concatenate([face_part, np.zeros(len(F2) - len(F), dtype=face_part.dtype)])
 
 
-#: Upper-lid landmarks of FaceMesh, outer to inner corner, per eye (the character's left first).
-UPPER_LIDS = ((263, 466, 388, 387, 386, 385, 384, 398, 362), (33, 246, 161, 160, 159, 158, 157, 173, 133))
+#: Upper-lid landmarks of FaceMesh between the corners, outer to inner, per eye (the character's left first).
+UPPER_LIDS = ((466, 388, 387, 386, 385, 384, 398), (246, 161, 160, 159, 158, 157, 173))
 
 
 def multipart_head(source, deform=smooth_deformation):
@@ -141,6 +141,10 @@ def multipart_head(source, deform=smooth_deformation):
     Returns ``(V, F, face_part, names)``: names ``Head, Eyeball_L, Eyeball_R, Teeth, Tongue,
     Eyelashes``.
     """
+    from scipy.spatial import cKDTree
+
+    from rig import vertex_normals
+
     skin = source.part_names.index("skin")
     keep = source.face_part == skin
     V2, F2, _, _, _ = remesh(source.neutral, source.faces[keep])
@@ -170,9 +174,12 @@ def multipart_head(source, deform=smooth_deformation):
         parts.append(np.full(len(faces), k))
         offset += len(v)
     marks = deform(source.embedding.points(source.neutral, source.faces))
+    skin_normals, _ = vertex_normals(Vs[0], Fs[0])
     for lid in UPPER_LIDS:
         root = marks[list(lid)] + Q @ [0.0, 0.0005, 0.0005]
-        tip = root + Q @ [0.0, 0.0025, 0.0045]
+        # Out along the lid's normal and up: a lash stands off the skin.
+        normal = skin_normals[cKDTree(Vs[0]).query(root)[1]]
+        tip = root + 0.005 * normal + Q @ [0.0, 0.002, 0.0]
         n = len(root)
         Vs.append(np.concatenate([root, tip]))
         i = offset + np.arange(n - 1)

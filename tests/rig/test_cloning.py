@@ -318,3 +318,6 @@ def test_multipart_teeth_follow_the_jaw_and_lashes_the_lids(multipart, source):
     lid0 = result.rig.embedding.points(target.neutral, target.faces)[list(UPPER_LIDS[0])]
     np.testing.assert_allclose(result.rig.deltas[blink, roots, 1], (lid - lid0)[:, 1], atol=0.0015)
     assert (lid - lid0)[:, 1].min() < -0.005
+    # Each strand's tip rides with its root, so the lash keeps its shape over the closed lid.
+    tips = lashes[len(roots): 2 * len(roots)]
+    np.testing.assert_allclose(result.rig.deltas[blink, tips], result.rig.deltas[blink, roots], atol=1e-12)
