@@ -24,7 +24,9 @@ meshes of other resolutions compare) against the source's own for it (the goal: 
 the default head's own shapes have 1.96 mm at the blink's lid edge); and, where the right
 answer is known, the median cosine and norm ratio over the vertices moving more than a
 fifth of the shape's largest motion (the worst shape's). For ``multipart`` also the eyes'
-turn against the source's and the teeth's jawOpen; last, the whole command (automatic
+turn against the source's and the teeth's jawOpen; for every target (the default method)
+the triangles of a fused mouth cut open, the holes at the mouth and the least gap between the
+lip rims in jawOpen (negative where they cross); last, the whole command (automatic
 correspondences, writing the GLB) on the ``multipart`` OBJ.
 """
 
@@ -88,6 +90,34 @@ def against_truth(deltas: np.ndarray, truth: np.ndarray, rows: np.ndarray):
         cos.append(float(np.median((d[m] * t[m]).sum(axis=1) / np.maximum(nd * nt[m], 1e-30))))
         ratio.append(float(np.linalg.norm(d[m]) / np.linalg.norm(t[m])))
     return np.array(cos), np.array(ratio)
+
+
+def mouth_figures(rig, source_names) -> str:
+    """jawOpen's mouth: the holes near it and the least gap between the lip rims (negative:
+    the lips cross), at weight 1."""
+    from rig import boundary_loops
+
+    if rig.embedding is None:
+        return "no embedding"
+    L = rig.embedding.points(rig.neutral, rig.faces)
+    centre = (L[13] + L[14]) / 2
+    width = np.linalg.norm(L[61] - L[291])
+    jaw = rig.deltas[source_names.index("jawOpen")]
+    skin = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
+    holes = [loop for loop in boundary_loops(skin)
+             if np.linalg.norm((rig.neutral[loop].mean(axis=0) - centre)[:2]) < 0.6 * width]
+    if len(holes) != 1:
+        return f"{len(holes)} holes at the mouth"
+    rim = np.asarray(holes[0])
+    X = (rig.neutral + jaw)[rim]
+    motion = np.linalg.norm(jaw[rim], axis=1)
+    lower = motion > 0.5 * motion.max()
+    upper = ~lower
+    order = np.argsort(X[upper, 0])
+    xs, ys = X[upper, 0][order], X[upper, 1][order]
+    inside = (X[lower, 0] > xs[0]) & (X[lower, 0] < xs[-1])
+    gap = np.interp(X[lower, 0][inside], xs, ys) - X[lower, 1][inside]
+    return f"1 hole at the mouth ({len(rim)} rim vertices); least gap between the lips in jawOpen {1000 * gap.min():.1f} mm"
 
 
 def angle(R: np.ndarray) -> np.ndarray:
@@ -207,10 +237,10 @@ def main() -> None:
                 result = clone_rig(source, target, Q_src, Q_tgt, options)
                 times.append(time.perf_counter() - t0)
             d = result.rig.deltas
-            f, fa = flips(target.neutral, target.faces, d)
+            f, fa = flips(target.neutral, result.rig.faces, d)
             worst = int(np.argmax(fa - 1.1 * own_area))
             jaw = source.names.index("jawOpen")
-            step, step_shape = still_step(target.faces, d)
+            step, step_shape = still_step(result.rig.faces, d)
             line = (f"  {label:12s} {statistics.median(times):5.2f} s; flipped triangles (area ppm): worst "
                     f"{source.names[worst]} {f[worst]} ({fa[worst]:.0f}; source {own_flips[worst]}, {own_area[worst]:.0f}), "
                     f"jawOpen {f[jaw]} ({fa[jaw]:.0f}; source {own_flips[jaw]}, {own_area[jaw]:.0f}), "
@@ -225,6 +255,8 @@ def main() -> None:
                          f"{source.names[kc]} {cos[kc]:.3f}; norm ratio {np.nanmin(norm):.3f}-{np.nanmax(norm):.3f} "
                          f"(worst {source.names[kr]} {norm[kr]:.3f})")
             print(line)
+            if label == "mvt":
+                print(f"           mouth: {len(result.curtain)} triangles of a fused mouth cut; {mouth_figures(result.rig, source.names)}")
             if case == "multipart" and label == "mvt":
                 print(multipart_figures(source, result))
     if "multipart" in names:

@@ -15,6 +15,13 @@ from pipeline._cache import StageCache, cache_key, hash_file
 CHARACTERS = ("default", "canonical-face")
 
 
+def _whole(entry: dict, n_vertices: int) -> bool:
+    """Whether a cached clone's triangles fit the mesh (an entry damaged but readable is rebuilt)."""
+    faces, part = entry.get("faces"), entry.get("face_part")
+    return (faces is not None and part is not None and faces.ndim == 2 and faces.shape[1:] == (3,)
+            and len(faces) == len(part) > 0 and 0 <= faces.min() and faces.max() < n_vertices)
+
+
 def load_character(spec: str | None, source, cache: StageCache, options=None):
     """The rig for ``spec`` (None or ``"default"``: ``source`` itself).
 
@@ -58,13 +65,15 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
     options = options or CloneOptions()
     # The entry holds the clone's landmark embedding too (what paints its lips and brows), so
     # a cached clone is the clone itself.
-    key = cache_key("clone", __version__, digest, asdict(options), "with its embedding", "parts by role")
+    # Its triangles too: a fused mouth comes back cut open.
+    key = cache_key("clone", __version__, digest, asdict(options), "with its embedding", "parts by role",
+                    "and its triangles")
     hit = cache.load("clone", key)
-    if hit is not None:
-        return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]],
-                       embedding=LandmarkEmbedding.from_arrays(hit))
+    if hit is not None and _whole(hit, target.n_vertices):
+        return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]], faces=hit["faces"],
+                       face_part=hit["face_part"], embedding=LandmarkEmbedding.from_arrays(hit))
     src, tgt, _ = auto_correspondences(source, target)
     rig = clone_rig(source, target, src, tgt, options).rig
-    cache.save("clone", key, deltas=rig.deltas, names=np.asarray(rig.names),
+    cache.save("clone", key, deltas=rig.deltas, names=np.asarray(rig.names), faces=rig.faces, face_part=rig.face_part,
                **(rig.embedding.arrays() if rig.embedding is not None else {}))
     return rig

@@ -50,6 +50,8 @@ class CloneConfig:
         Target vertices farther than this from the warped source (metres) get no motion of their own.
     fade : float
         The distance along the surface over which motion fades to zero into them (metres).
+    open_mouth : bool
+        Cut a fused mouth open along its lips (see :class:`rig.CloneOptions`).
     """
 
     target: Path
@@ -65,6 +67,7 @@ class CloneConfig:
     forward: str = "+z"
     max_distance: float = 0.015
     fade: float = 0.03
+    open_mouth: bool = True
 
 
 def stable_landmarks() -> np.ndarray:
@@ -226,7 +229,7 @@ def run_clone(config: CloneConfig, say=lambda line: None):
     if config.preview is not None:
         check_writable(config.preview, "preview")
     options = CloneOptions(method=config.method, frames=config.frames, kernel=config.kernel,
-                           max_distance=config.max_distance, fade=config.fade)
+                           max_distance=config.max_distance, fade=config.fade, open_mouth=config.open_mouth)
     source = ensure_embedding(load_rig(config.rig if config.rig is not None else default_rig_path()))
     target = load_target(config.target, config.scale, config.up, config.forward)
     check_target(target, config.target)

@@ -281,6 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--fade", type=_non_negative(float), default=0.03,
                    help="over this distance along the surface (metres) the motion fades to zero into the vertices "
                         "beyond --max-distance, so no crease forms where it ends; 0 leaves them still")
+    c.add_argument("--keep-fused-mouth", action="store_true",
+                   help="leave a mouth closed by triangles from lip to lip as it is (by default they are cut away "
+                        "where that opens one clean hole, so jawOpen opens the mouth instead of stretching a curtain)")
 
     an = sub.add_parser("animate", formatter_class=fmt, help="video in, physically based animated face out (MP4, CSV, GLB, PC2)",
                         description="Track the face in a video, fit head pose and the 52 ARKit weights, drive the "

@@ -74,6 +74,7 @@ def _cmd_clone(args) -> int:
         target=args.target, output=args.output, rig=args.rig, correspondences=args.correspondences,
         preview=args.preview, method=args.method, frames=args.frames, kernel=args.kernel, scale=args.scale,
         up=args.up, forward=args.forward, max_distance=args.max_distance, fade=args.fade,
+        open_mouth=not args.keep_fused_mouth,
     )
     result, pairs = run_clone(config, say=lambda line: print(f"physrig clone: {line}", flush=True))
     rig, uncovered = result.rig, result.uncovered
@@ -81,6 +82,9 @@ def _cmd_clone(args) -> int:
     print(f"wrote {config.output}: {len(rig.names)} shapes on {rig.n_vertices} vertices by {config.method} from "
           f"{pairs} correspondences; landmarks {1000 * result.warp_residual:.1f} mm from the surface (RMS); "
           f"seconds: {steps}")
+    if len(result.curtain):
+        print(f"cut open a fused mouth: {len(result.curtain)} triangles from lip to lip removed "
+              "(--keep-fused-mouth keeps them)")
     if result.plan is not None and len(rig.part_names) > 1:
         print("parts: " + ", ".join(f"{name} ({role})" for name, role in zip(rig.part_names, result.plan.role)))
     if len(uncovered):

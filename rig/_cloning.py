@@ -21,7 +21,7 @@ frame, and a Poisson solve for the target's vertices.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -29,6 +29,7 @@ from physrig import UsageError
 from rig._closest import closest_points
 from rig._correspondence import SurfaceMap, part_groups, surface_map
 from rig._falloff import fade_uncovered
+from rig._mouth import mouth_curtain
 from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
 from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig
@@ -65,6 +66,8 @@ class CloneOptions:
     fade : float
         Over this distance along the target's surface (metres) the covered vertices'
         motion fades to zero into the uncovered ones (``rig._falloff``); 0 leaves them still.
+    open_mouth : bool
+        Cut a fused mouth open along its lip line (``rig._mouth``), so ``jawOpen`` opens a hole.
     """
 
     method: str = "mvt"
@@ -74,6 +77,7 @@ class CloneOptions:
     max_angle_deg: float = 60.0
     max_distance: float = 0.015
     fade: float = 0.03
+    open_mouth: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in ("mvt", "dt"):
@@ -106,6 +110,11 @@ class CloneResult:
         RMS distance of the deformed source's landmarks to the target surface, metres.
     seconds : dict
         Time of each step.
+    plan : rig._parts.PartPlan
+        Each target part's role and source part.
+    curtain : ndarray, int64
+        The target's triangles that closed a fused mouth, cut away (indices into the
+        target's faces; ``rig._mouth``).
     """
 
     rig: Rig
@@ -115,6 +124,7 @@ class CloneResult:
     warp_residual: float
     seconds: dict = field(default_factory=dict)
     plan: PartPlan | None = None
+    curtain: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def uncovered(self) -> np.ndarray:
@@ -157,6 +167,23 @@ def _on_roles(target: Rig, plan: PartPlan, roles: tuple[str, ...]) -> np.ndarray
     mask = np.zeros(target.n_vertices, dtype=bool)
     mask[plan.vertices(target, roles)] = True
     return mask
+
+
+def _cut(V: np.ndarray, F: np.ndarray, face_part: np.ndarray, embedding: LandmarkEmbedding, faces: np.ndarray,
+         skin: int):
+    """The mesh without ``faces`` (a mouth's curtain), and the embedding on what is left: a
+    landmark on a removed triangle moves to the nearest point of the kept skin."""
+    keep = np.ones(len(F), dtype=bool)
+    keep[faces] = False
+    index = np.cumsum(keep) - 1
+    F2, part2 = F[keep], face_part[keep]
+    triangle, bary = index[embedding.triangle], embedding.bary.copy()
+    lost = ~keep[embedding.triangle]
+    if lost.any():
+        kept_skin = np.flatnonzero(part2 == skin)
+        tri, b = closest_points(V, F2[kept_skin], embedding.points(V, F)[lost])
+        triangle[lost], bary[lost] = kept_skin[tri], b
+    return F2, part2, replace(embedding, triangle=triangle, bary=bary)
 
 
 def carry_embedding(embedding: LandmarkEmbedding, source: Rig, warp, target_V: np.ndarray,
@@ -224,5 +251,11 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
         embedding, P = carry_embedding(source.embedding, source, warp, T, TF, target_skin)
         mask = source.embedding.mask
         residual = float(np.sqrt(np.mean(np.sum((P[mask] - embedding.points(T, TF)[mask]) ** 2, axis=1))))
-    rig = Rig(T, deltas, list(source.names), TF, target.face_part, list(target.part_names), embedding)
-    return CloneResult(rig, smap, D, affine, residual, seconds, plan)
+    face_part = target.face_part
+    curtain = np.zeros(0, dtype=np.int64)
+    if options.open_mouth and embedding is not None and len(embedding.triangle) >= 468 and "jawOpen" in source.names:
+        curtain = mouth_curtain(T, TF, target_skin, deltas[source.names.index("jawOpen")], embedding.points(T, TF))
+        if len(curtain):
+            TF, face_part, embedding = _cut(T, TF, face_part, embedding, curtain, target.part_names.index(target.skin_part))
+    rig = Rig(T, deltas, list(source.names), TF, face_part, list(target.part_names), embedding)
+    return CloneResult(rig, smap, D, affine, residual, seconds, plan, curtain)

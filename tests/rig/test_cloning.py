@@ -321,3 +321,38 @@ def test_multipart_teeth_follow_the_jaw_and_lashes_the_lids(multipart, source):
     # Each strand's tip rides with its root, so the lash keeps its shape over the closed lid.
     tips = lashes[len(roots): 2 * len(roots)]
     np.testing.assert_allclose(result.rig.deltas[blink, tips], result.rig.deltas[blink, roots], atol=1e-12)
+
+
+def test_a_fused_mouth_is_cut_open_along_the_lips(source):
+    """MediaPipe's canonical face closes its mouth with triangles from lip rim to lip rim;
+    cloned, jawOpen stretched them into a curtain. They are cut: one hole opens at the mouth,
+    no vertex is left off the mesh, and the lips part without crossing."""
+    from physrig.paths import face_model_dir
+    from rig import boundary_loops
+    from tracking import canonical_face
+
+    V, F = canonical_face(face_model_dir())
+    target = Rig(V * 0.01, np.zeros((0, len(V), 3)), [], F)
+    result = clone_rig(source, target, _points(source), target.neutral[IDS])  # vertex i is landmark i
+    rig = result.rig
+    assert 5 <= len(result.curtain) <= 20
+    assert len(rig.faces) == len(F) - len(result.curtain)
+    assert np.unique(rig.faces).size == len(V)
+    loops = boundary_loops(rig.faces)
+    assert len(loops) == len(boundary_loops(F)) + 1
+    mouth = min(loops, key=len)
+    # The inner lips' midpoints (landmarks 13 and 14) are on the hole's rim and move apart.
+    assert {13, 14} <= set(np.asarray(mouth).tolist())
+    jaw = rig.deltas[source.names.index("jawOpen")]
+    X = rig.neutral + jaw
+    rim = np.asarray(mouth)
+    lower = np.linalg.norm(jaw[rim], axis=1) > 0.5 * np.linalg.norm(jaw[rim], axis=1).max()
+    upper = rim[~lower][np.argsort(X[rim[~lower], 0])]
+    inside = (X[rim[lower], 0] > X[upper, 0].min()) & (X[rim[lower], 0] < X[upper, 0].max())
+    gap = np.interp(X[rim[lower], 0][inside], X[upper, 0], X[upper, 1]) - X[rim[lower], 1][inside]
+    assert gap.min() > 0.005
+    # The embedding is carried onto the kept triangles.
+    assert rig.embedding.triangle.max() < len(rig.faces)
+    np.testing.assert_allclose(rig.embedding.points(rig.neutral, rig.faces)[13], rig.neutral[13], atol=0.003)
+    # A mouth that is open already (the default head's, with its mouth bag) is not cut.
+    assert len(clone_rig(source, source, _points(source), _points(source)).curtain) == 0
