@@ -25,8 +25,9 @@ the default head's own shapes have 1.96 mm at the blink's lid edge); and, where 
 answer is known, the median cosine and norm ratio over the vertices moving more than a
 fifth of the shape's largest motion (the worst shape's). For ``multipart`` also the eyes'
 turn against the source's and the teeth's jawOpen; for every target (the default method)
-the triangles of a fused mouth cut open, the holes at the mouth and the least gap between the
-lip rims in jawOpen (negative where they cross); last, the whole command (automatic
+the triangles of a fused mouth cut open, the holes at the mouth, the least gap between the
+lip rims in jawOpen (negative where they cross) and the triangles jawOpen tears (corners moved
+apart by more than half its largest motion); last, the whole command (automatic
 correspondences, writing the GLB) on the ``multipart`` OBJ.
 """
 
@@ -118,6 +119,16 @@ def mouth_figures(rig, source_names) -> str:
     inside = (X[lower, 0] > xs[0]) & (X[lower, 0] < xs[-1])
     gap = np.interp(X[lower, 0][inside], xs, ys) - X[lower, 1][inside]
     return f"1 hole at the mouth ({len(rim)} rim vertices); least gap between the lips in jawOpen {1000 * gap.min():.1f} mm"
+
+
+def torn(rig, names) -> int:
+    """Skin triangles whose corners jawOpen moves apart by more than half its largest motion
+    (the lips torn where one lip's vertices took the other's motion)."""
+    F = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
+    d = rig.deltas[names.index("jawOpen")]
+    m = d[F]
+    spread = np.max([np.linalg.norm(m[:, i] - m[:, j], axis=1) for i, j in ((0, 1), (1, 2), (2, 0))], axis=0)
+    return int((spread > 0.5 * np.linalg.norm(d, axis=1).max()).sum())
 
 
 def angle(R: np.ndarray) -> np.ndarray:
@@ -256,7 +267,8 @@ def main() -> None:
                          f"(worst {source.names[kr]} {norm[kr]:.3f})")
             print(line)
             if label == "mvt":
-                print(f"           mouth: {len(result.curtain)} triangles of a fused mouth cut; {mouth_figures(result.rig, source.names)}")
+                print(f"           mouth: {len(result.curtain)} triangles of a fused mouth cut; {mouth_figures(result.rig, source.names)}; "
+                      f"torn in jawOpen {torn(result.rig, source.names)} triangles")
             if case == "multipart" and label == "mvt":
                 print(multipart_figures(source, result))
     if "multipart" in names:

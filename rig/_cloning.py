@@ -29,6 +29,7 @@ from physrig import UsageError
 from rig._closest import closest_points
 from rig._correspondence import SurfaceMap, part_groups, surface_map
 from rig._falloff import fade_uncovered
+from rig._lips import lip_sides, split_lips
 from rig._mouth import mouth_curtain
 from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
 from rig._mesh import vertex_normals
@@ -68,6 +69,8 @@ class CloneOptions:
         motion fades to zero into the uncovered ones (``rig._falloff``); 0 leaves them still.
     open_mouth : bool
         Cut a fused mouth open along its lip line (``rig._mouth``), so ``jawOpen`` opens a hole.
+    lip_line : bool
+        Place each lip's vertices on the source's same lip only (``rig._lips``).
     """
 
     method: str = "mvt"
@@ -78,6 +81,7 @@ class CloneOptions:
     max_distance: float = 0.015
     fade: float = 0.03
     open_mouth: bool = True
+    lip_line: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in ("mvt", "dt"):
@@ -169,6 +173,18 @@ def _on_roles(target: Rig, plan: PartPlan, roles: tuple[str, ...]) -> np.ndarray
     return mask
 
 
+def _lip_groups(source: Rig, target: Rig, embedding: LandmarkEmbedding, groups: list) -> list:
+    """The correspondence groups with the skin's split along the lip line (``rig._lips``)."""
+    if len(embedding.triangle) < 468:
+        return groups
+    skin_faces = np.flatnonzero(source.face_part == source.part_names.index(source.skin_part))
+    labels = []
+    for rig, e, faces in ((source, source.embedding, skin_faces),
+                          (target, embedding, np.flatnonzero(target.face_part == target.part_names.index(target.skin_part)))):
+        labels.append(lip_sides(rig.neutral, rig.faces, faces, e.points(rig.neutral, rig.faces), e.mask))
+    return split_lips(groups, skin_faces, source.faces, *labels)
+
+
 def _cut(V: np.ndarray, F: np.ndarray, face_part: np.ndarray, embedding: LandmarkEmbedding, faces: np.ndarray,
          skin: int):
     """The mesh without ``faces`` (a mouth's curtain), and the embedding on what is left: a
@@ -230,6 +246,12 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     centre = D.mean(axis=0)
     plan = plan_parts(source, target, D)
     groups = part_groups(source, TF, target.face_part, plan.source_part, len(T))
+    target_skin = np.flatnonzero(target.face_part == target.part_names.index(target.skin_part))
+    embedding = None
+    if source.embedding is not None:
+        embedding, P = carry_embedding(source.embedding, source, warp, T, TF, target_skin)
+        if options.lip_line:
+            groups = _lip_groups(source, target, embedding, groups)
     smap = surface_map(D, source.faces, T, T_normals, groups, centre, options.max_angle_deg, options.max_distance)
     seconds["correspondence"] = time.perf_counter() - clock
 
@@ -244,11 +266,8 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     deltas = follow_skin(target, plan, deltas)
     seconds["transfer"] = time.perf_counter() - clock
 
-    target_skin = np.flatnonzero(target.face_part == target.part_names.index(target.skin_part))
-    embedding = None
     residual = float("nan")
-    if source.embedding is not None:
-        embedding, P = carry_embedding(source.embedding, source, warp, T, TF, target_skin)
+    if embedding is not None:
         mask = source.embedding.mask
         residual = float(np.sqrt(np.mean(np.sum((P[mask] - embedding.points(T, TF)[mask]) ** 2, axis=1))))
     face_part = target.face_part

@@ -356,3 +356,28 @@ def test_a_fused_mouth_is_cut_open_along_the_lips(source):
     np.testing.assert_allclose(rig.embedding.points(rig.neutral, rig.faces)[13], rig.neutral[13], atol=0.003)
     # A mouth that is open already (the default head's, with its mouth bag) is not cut.
     assert len(clone_rig(source, source, _points(source), _points(source)).curtain) == 0
+
+
+def _torn(rig, shape, names):
+    """Skin triangles whose corners ``shape`` moves apart by more than half its largest motion."""
+    F = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
+    d = rig.deltas[names.index(shape)]
+    m = d[F]
+    spread = np.max([np.linalg.norm(m[:, i] - m[:, j], axis=1) for i, j in ((0, 1), (1, 2), (2, 0))], axis=0)
+    return int((spread > 0.5 * np.linalg.norm(d, axis=1).max()).sum())
+
+
+def test_each_lip_takes_its_own_motion_though_the_warp_is_off(source):
+    """Closed lips touch: with the warp 1.5 mm off at the lips' midpoints, vertices of one lip
+    fell on the other's source triangles and jawOpen tore the lips apart. With the lip line
+    each lip's vertices land on the source's same lip."""
+    from tests.characters import deformed_target, smooth_deformation
+
+    target, _ = deformed_target(source)
+    Q = smooth_deformation(_points(source))
+    Q[[IDS.index(0), IDS.index(17)]] += [0.0, 0.0015, 0.0]
+    off = clone_rig(source, target, _points(source), Q, CloneOptions(lip_line=False))
+    on = clone_rig(source, target, _points(source), Q)
+    assert _torn(off.rig, "jawOpen", source.names) > 20
+    assert _torn(on.rig, "jawOpen", source.names) == 0
+    assert _torn(source, "jawOpen", source.names) == 0
