@@ -20,7 +20,8 @@ Test characters, all made from real meshes (tests/characters.py):
 For every target and method it prints: the median seconds of ``clone_rig`` (correspondences
 given); the shape flipping most triangles (by their share of the surface's area, so that
 meshes of other resolutions compare) against the source's own for it (the goal: no more than
-110%); the largest motion of a vertex joined to a still one (goal ≤ 1 mm;
+110%; where the right answer is known, against its own flips on the same mesh, since a finer
+mesh folds more small triangles in the same crease); the largest motion of a vertex joined to a still one (goal ≤ 1 mm;
 the default head's own shapes have 1.96 mm at the blink's lid edge); and, where the right
 answer is known, the median cosine and norm ratio over the vertices moving more than a
 fifth of the shape's largest motion (the worst shape's). For ``multipart`` also the eyes'
@@ -259,6 +260,12 @@ def main() -> None:
                     f"               still-vertex step {1000 * step:.2f} mm ({source.names[step_shape]}); "
                     f"uncovered {len(result.uncovered)}")
             if truth is not None:
+                tf, tfa = flips(target.neutral, result.rig.faces, truth)
+                over = fa > 1.1 * tfa + 1e-9
+                line += (f"\n               flips of the right answer itself on this mesh: jawOpen {tf[jaw]} ({tfa[jaw]:.0f}); "
+                         f"{int(over.sum())} shapes flip more than 110% of its area"
+                         + (f" (worst {source.names[int(np.argmax(fa - tfa))]} {fa.max() - tfa[int(np.argmax(fa - tfa))]:.0f} "
+                            f"ppm over)" if over.any() else ""))
                 cos, norm = against_truth(d, truth, rows)
                 ok = np.isfinite(cos)
                 kc, kr = np.nanargmin(cos), np.nanargmax(np.abs(np.log(norm)))
