@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import InputNotFoundError, __version__
+from physrig import InputNotFoundError, MeshFormatError, __version__
 from pipeline._cache import StageCache, cache_key, hash_file
 
 #: The characters named rather than given as a file.
@@ -57,7 +57,13 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
             raise InputNotFoundError(f"character not found: {path} (give a mesh or rig file, or one of: "
                                      f"{', '.join(CHARACTERS)})")
         target = load_target(path)
-        check_target(target, path)
+        try:
+            check_target(target, path)
+        except MeshFormatError as exc:
+            # animate has no --scale/--up/--forward of its own: clone's flags make the rig.
+            raise MeshFormatError(f"{exc}; animate takes the character as it is: make it a rig with those flags "
+                                  f"first (physrig clone --target {path} ... -o character.glb), then pass "
+                                  "--character character.glb") from None
         if set(source.names) <= set(target.names):  # a rig already: its shapes in the head's order
             order = [target.names.index(n) for n in source.names]
             return replace(target, deltas=target.deltas[order], names=list(source.names))

@@ -229,6 +229,10 @@ def test_bad_input_names_the_stage(physrig, clip, tmp_path):
     (tmp_path / "empty.obj").write_text("v 0 0 0\n")
     assert_clean_failure(physrig("animate", clip / "video.mp4", "-o", tmp_path / "o.mp4", "--character",
                                  tmp_path / "empty.obj"), "character stage: .*no faces|character stage: .*triangles")
+    # A character in centimetres: animate has no --scale, so it names the clone command that has.
+    (tmp_path / "cm.obj").write_text("v 0 0 0\nv 25 0 0\nv 0 25 0\nv 0 0 25\nf 1 2 3\nf 1 3 4\n")
+    assert_clean_failure(physrig("animate", clip / "video.mp4", "-o", tmp_path / "o.mp4", "--character",
+                                 tmp_path / "cm.obj"), r"--scale.*physrig clone --target .*cm\.obj")
     assert_clean_failure(physrig("animate", clip / "video.mp4", "-o", tmp_path / "o.mp4", "--stiffness", "-1"),
                          "must be positive")
     assert not (tmp_path / "o.mp4").exists()
