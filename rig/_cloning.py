@@ -16,6 +16,11 @@ The four steps of the "Expression Cloning" section of Dinghuang Ji's *Physical b
 Deformation transfer (Sumner & Popović 2004) on the same correspondences is the second
 method (``method="dt"``): each triangle's deformation gradient, carried into the target's
 frame, and a Poisson solve for the target's vertices.
+
+Around those steps, for characters as artists make them: each part's role and source part
+(``rig._parts``; eyes and teeth move rigidly, lashes with the skin), the lip line in the
+dense correspondence (``rig._lips``), motion faded out where the source does not reach
+(``rig._falloff``), and a fused mouth cut open (``rig._mouth``).
 """
 
 from __future__ import annotations
