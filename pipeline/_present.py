@@ -334,14 +334,22 @@ class PresenterProcess:
         while True:
             if self.stop.is_set():
                 raise _Stopped
+            closed = False
             try:
                 ready = self._conn.poll(0.1)
                 message = self._conn.recv() if ready else None
             except (EOFError, OSError):
-                message, ready = None, False
+                # The child's end is closed: it died (perhaps mid-message). A closed socket
+                # polls readable for ever, so poll() alone cannot tell this from a message.
+                message, ready, closed = None, False, True
             if not ready:
                 code = self._process.poll()
-                if code is not None and not self._conn.poll(0):
+                if code is None and closed:
+                    try:
+                        code = self._process.wait(timeout=1.0)
+                    except subprocess.TimeoutExpired:
+                        pass
+                if code is not None and (closed or not self._conn.poll(0)):
                     raise StageError("render", PhysrigError(f"the render process ended unexpectedly (exit code {code})"))
                 if deadline is not None and time.monotonic() > deadline:
                     raise StageError("render", PhysrigError("the render process did not answer"))

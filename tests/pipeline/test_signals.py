@@ -83,6 +83,27 @@ def test_stopped_animate_leaves_nothing(footage, tmp_path, target, sig, after):
     assert not [p for p in (home / "animate").iterdir() if p.name.endswith(".partial")]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("after", [0.3, 1.0])
+def test_render_process_killed_while_it_starts_is_reported(footage, tmp_path, after):
+    """Killed before it says it is ready (it may die mid-message), the render process is
+    reported at once: a closed socket polls readable, so that alone must not look like a message."""
+    home, out = cache_home_with_assets(tmp_path / "home", BUILT, copy=True), tmp_path / "out"
+    proc = _animate(footage / "d6.mp4", out, home)
+    deadline = time.time() + 60
+    while not _children(proc.pid) and time.time() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    time.sleep(after)
+    os.kill(_children(proc.pid)[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert "render process ended unexpectedly" in err or "could not start the render process" in err, err
+    assert (sorted(p.name for p in out.iterdir()) if out.exists() else []) == []
+
+
 def test_partial_names_map_back_to_the_outputs():
     """Messages name the file the user asked for, never our temporary name for it."""
     assert partial_target(".a.mp4.123.partial") == "a.mp4"
