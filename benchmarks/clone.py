@@ -209,7 +209,7 @@ def command_run(source) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         V, F, part, names = multipart_head(source)
         obj = Path(tmp) / "head.obj"
-        write_obj(obj, V, F, part, names, scale=100.0)
+        write_obj(obj, V, F, part, names, scale=100.0, as_quads=True)
         t0 = time.perf_counter()
         proc = subprocess.run([str(ROOT / ".venv/bin/physrig"), "clone", "--target", str(obj), "--scale", "0.01",
                                "-o", str(Path(tmp) / "head.glb")], capture_output=True, text=True)
@@ -217,7 +217,7 @@ def command_run(source) -> str:
     if proc.returncode != 0:
         return f"command failed: {proc.stderr.strip()}"
     warned = [ln for ln in proc.stderr.splitlines() if "Warning" in ln]
-    return (f"physrig clone on the multipart OBJ ({len(V)} vertices, automatic correspondences, GLB written): "
+    return (f"physrig clone on the multipart OBJ ({len(V)} vertices, quad-dominant, automatic correspondences, GLB written): "
             f"{seconds:.1f} s; library warnings: {len(warned)}")
 
 

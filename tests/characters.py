@@ -194,10 +194,38 @@ def multipart_head(source, deform=smooth_deformation):
     return np.concatenate(Vs), np.concatenate(Fs), np.concatenate(parts), names
 
 
-def write_obj(path, V, F, face_part, names, scale=1.0) -> None:
-    """An OBJ with an object (``o``) and a material (``usemtl``) per part, as DCC tools export."""
+def quads(F: np.ndarray) -> list[list[int]]:
+    """The triangles ``F`` as polygons, pairs that share an edge merged into quads (greedily,
+    each triangle once; each quad starts at a corner off the shared edge, so a reader's fan
+    cuts it along the other diagonal), as a quad-dominant export has them."""
+    edge_of = {}
+    for t, (a, b, c) in enumerate(F.tolist()):
+        for u, v, w in ((a, b, c), (b, c, a), (c, a, b)):
+            edge_of[(u, v)] = (t, w)
+    used = np.zeros(len(F), dtype=bool)
+    out = []
+    for t, (a, b, c) in enumerate(F.tolist()):
+        if used[t]:
+            continue
+        used[t] = True
+        for u, v, w in ((a, b, c), (b, c, a), (c, a, b)):
+            twin = edge_of.get((v, u))
+            if twin is not None and not used[twin[0]]:
+                used[twin[0]] = True
+                # Started at w, a reader's fan cuts the quad along the other diagonal (w, far corner).
+                out.append([w, u, twin[1], v])
+                break
+        else:
+            out.append([a, b, c])
+    return out
+
+
+def write_obj(path, V, F, face_part, names, scale=1.0, as_quads=False) -> None:
+    """An OBJ with an object (``o``) and a material (``usemtl``) per part, as DCC tools export;
+    ``as_quads``: the triangles merged into quads where pairs share an edge."""
     lines = [f"v {x * scale:.6f} {y * scale:.6f} {z * scale:.6f}" for x, y, z in V]
     for k, name in enumerate(names):
         lines += [f"o {name}", f"usemtl {name}_mat"]
-        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F[face_part == k]]
+        polygons = quads(F[face_part == k]) if as_quads else F[face_part == k].tolist()
+        lines += ["f " + " ".join(str(i + 1) for i in poly) for poly in polygons]
     path.write_text("\n".join(lines) + "\n")

@@ -178,7 +178,7 @@ def test_target_with_no_faces(physrig, tmp_path):
 
 
 def test_multipart_character_in_centimetres_keeps_its_parts(physrig, default_rig, tmp_path):
-    """A DCC-style OBJ (objects and materials per part, centimetres) through the command:
+    """A DCC-style OBJ (quad-dominant, objects and materials per part, centimetres) through the command:
     the parts come back by name in the GLB, each with its own material (eyes with the iris
     texture, dark lashes), the eyes turn and the lower teeth follow the jaw."""
     from pipeline import ensure_embedding
@@ -187,7 +187,9 @@ def test_multipart_character_in_centimetres_keeps_its_parts(physrig, default_rig
 
     V, F, part, names = multipart_head(ensure_embedding(default_rig))
     obj = tmp_path / "head.obj"
-    write_obj(obj, V, F, part, names, scale=100.0)
+    write_obj(obj, V, F, part, names, scale=100.0, as_quads=True)
+    faces = [ln.split()[1:] for ln in obj.read_text().splitlines() if ln.startswith("f ")]
+    assert sum(len(f) == 4 for f in faces) > 0.6 * len(faces)  # quad-dominant, as production heads are
     out = tmp_path / "head_rig.glb"
     proc = physrig("clone", "--target", obj, "--scale", "0.01", "-o", out)
     assert proc.returncode == 0, proc.stderr
