@@ -28,7 +28,8 @@ fifth of the shape's largest motion (the worst shape's). For ``multipart`` also 
 turn against the source's and the teeth's jawOpen; for every target (the default method)
 the triangles of a fused mouth cut open, the holes at the mouth, the least gap between the
 lip rims in jawOpen (negative where they cross) and the triangles jawOpen tears (corners moved
-apart by more than half its largest motion); last, the whole command (automatic
+apart by more than half its largest motion), and how far each blink's upper lid landmarks
+travel towards the lower ones (a fraction of the opening, against the source's); last, the whole command (automatic
 correspondences, writing the GLB) on the ``multipart`` OBJ.
 """
 
@@ -130,6 +131,24 @@ def torn(rig, names) -> int:
     m = d[F]
     spread = np.max([np.linalg.norm(m[:, i] - m[:, j], axis=1) for i, j in ((0, 1), (1, 2), (2, 0))], axis=0)
     return int((spread > 0.5 * np.linalg.norm(d, axis=1).max()).sum())
+
+
+#: Upper and lower lid landmark pairs per eye, for the blink's closure.
+LID_PAIRS = {"eyeBlinkLeft": ((386, 374), (385, 380), (387, 373)), "eyeBlinkRight": ((159, 145), (158, 153), (160, 144))}
+
+
+def lid_closure(rig, names) -> str:
+    """Per blink: how far the upper lid's landmarks travel towards the lower lid's, as a
+    fraction of the opening at rest (1: they meet; above 1 the upper lid passes the lower)."""
+    if rig.embedding is None:
+        return "no embedding"
+    L0 = rig.embedding.points(rig.neutral, rig.faces)
+    out = []
+    for shape, pairs in LID_PAIRS.items():
+        L1 = rig.embedding.points(rig.neutral + rig.deltas[names.index(shape)], rig.faces)
+        closure = [1 - (L1[u] - L1[low])[1] / (L0[u] - L0[low])[1] for u, low in pairs]
+        out.append(f"{shape} " + "/".join(f"{c:.2f}" for c in closure))
+    return "; ".join(out)
 
 
 def angle(R: np.ndarray) -> np.ndarray:
@@ -276,6 +295,8 @@ def main() -> None:
             if label == "mvt":
                 print(f"           mouth: {len(result.curtain)} triangles of a fused mouth cut; {mouth_figures(result.rig, source.names)}; "
                       f"torn in jawOpen {torn(result.rig, source.names)} triangles")
+                print(f"           lids: closure in the blink {lid_closure(result.rig, source.names)} "
+                      f"(the source's own: {lid_closure(source, source.names)})")
             if case == "multipart" and label == "mvt":
                 print(multipart_figures(source, result))
     if "multipart" in names:
