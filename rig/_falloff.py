@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse import csgraph
-from scipy.sparse.linalg import splu
 
 
 def smootherstep(t: np.ndarray) -> np.ndarray:
@@ -32,6 +30,8 @@ def _edges(F: np.ndarray) -> np.ndarray:
 def surface_distance(V: np.ndarray, F: np.ndarray, sources: np.ndarray) -> np.ndarray:
     """Shortest path along the mesh's edges (metres) from the nearest of ``sources``
     (vertex indices); ``inf`` where no path reaches."""
+    from scipy.sparse import csgraph
+
     n = len(V)
     if len(sources) == 0:
         return np.full(n, np.inf)
@@ -50,6 +50,8 @@ def fade_uncovered(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, covered: np
     Vertices farther than ``radius`` (metres, along the surface) from every covered vertex,
     and those on no path to one, keep zero motion. Covered rows are returned unchanged.
     """
+    from scipy.sparse.linalg import splu
+
     out = np.array(deltas, dtype=np.float64, copy=True)
     covered = np.asarray(covered, dtype=bool)
     if covered.all() or not covered.any() or radius <= 0 or len(out) == 0:

@@ -14,7 +14,6 @@ lower lip, and lower-lip ones off the upper lip.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from rig._falloff import surface_distance
 
@@ -40,6 +39,8 @@ def lip_sides(V: np.ndarray, F: np.ndarray, skin: np.ndarray, landmarks: np.ndar
     landmarks : ndarray, (478, 3)
         The face's landmarks on the mesh; ``mask`` (478,) those that are placed.
     """
+    from scipy.spatial import cKDTree
+
     labels = np.zeros(len(V), dtype=np.int8)
     upper = [i for i in UPPER_LIP if mask[i]]
     lower = [i for i in LOWER_LIP if mask[i]]

@@ -174,6 +174,17 @@ def triangulate(polygons: list[list[int]]) -> np.ndarray:
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
 
 
+def pieces(F: np.ndarray, n: int) -> tuple[int, np.ndarray]:
+    """The mesh's connected pieces (triangles joined by shared vertices): their count and each
+    vertex's piece label (n,); a vertex on no triangle is a piece of its own."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    m = len(F)
+    incidence = sp.csr_matrix((np.ones(3 * m), (np.repeat(np.arange(m), 3), F.ravel())), shape=(m, n))
+    return connected_components(incidence.T @ incidence, directed=False)
+
+
 def boundary_loops(F: np.ndarray) -> list[np.ndarray]:
     """The mesh's boundary loops (edges used by exactly one triangle), as vertex index arrays."""
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import InputNotFoundError, MeshFormatError
-from rig._mesh import Mesh, check_mesh, triangulate
+from rig._mesh import Mesh, check_mesh, pieces, triangulate
 
 #: The largest mesh file read (a few million triangles; the soft body takes far fewer).
 MAX_BYTES = 1 << 30
@@ -73,12 +73,10 @@ def _unique_names(names: list[str]) -> list[str]:
 
 def _pieces(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """Parts from the connected pieces (triangles sharing vertices), largest first."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    n, m = len(V), len(F)
-    incidence = sp.csr_matrix((np.ones(3 * m), (np.repeat(np.arange(m), 3), F.ravel())), shape=(m, n))
-    count, label = connected_components(incidence @ incidence.T, directed=False)
+    m = len(F)
+    _, vertex_piece = pieces(F, len(V))
+    _, label = np.unique(vertex_piece[F[:, 0]], return_inverse=True)  # numbered over triangles only
+    count = int(label.max()) + 1
     if count == 1:
         return np.zeros(m, dtype=np.int64), ["skin"]
     order = np.argsort(-np.bincount(label, minlength=count), kind="stable")

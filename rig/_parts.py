@@ -24,11 +24,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
-
 from rig._closest import closest_points
+from rig._mesh import pieces
 from rig._rig import Rig, part_role
 
 #: The roles whose parts move by motion-vector transfer from a source part.
@@ -54,6 +51,8 @@ def _source_roles(source: Rig) -> list[str]:
 
 def plan_parts(source: Rig, target: Rig, D: np.ndarray) -> PartPlan:
     """Roles and source parts of ``target``'s parts; ``D`` is the warped source (n_source, 3)."""
+    from scipy.spatial import cKDTree
+
     src_roles = _source_roles(source)
     skin = source.part_names.index(source.skin_part)
     src_vertices = [source.vertices_of_part(p) for p in source.part_names]
@@ -132,20 +131,12 @@ def _carried(R: np.ndarray, t: np.ndarray, X: np.ndarray, centre: np.ndarray, A:
     return out
 
 
-def _pieces(F: np.ndarray, vertices: np.ndarray, n: int) -> np.ndarray:
-    """Connected piece label (n,) of each vertex (by the triangles ``F``), -1 off ``vertices``."""
-    m = len(F)
-    incidence = sp.csr_matrix((np.ones(3 * m), (np.repeat(np.arange(m), 3), F.ravel())), shape=(m, n))
-    _, label = connected_components(incidence.T @ incidence, directed=False)
-    out = np.full(n, -1, dtype=np.int64)
-    out[vertices] = label[vertices]
-    return out
-
-
 def rigid_parts(source: Rig, target: Rig, plan: PartPlan, D: np.ndarray, A: np.ndarray,
                 deltas: np.ndarray) -> np.ndarray:
     """``deltas`` (K, n_target, 3) with the eye and teeth parts' rows replaced by their rigid
     motions (the module's text); ``A`` is the correspondences' linear map (3, 3)."""
+    from scipy.spatial import cKDTree
+
     out = np.array(deltas, copy=True)
     for k, role in enumerate(plan.role):
         if role not in ("eye", "teeth") or not (target.face_part == k).any():
@@ -165,9 +156,9 @@ def rigid_parts(source: Rig, target: Rig, plan: PartPlan, D: np.ndarray, A: np.n
             continue
         # Teeth: each target piece moves with the source's teeth piece nearest most of its
         # vertices (so a lower tooth near the bite does not go with the upper teeth).
-        piece = _pieces(source.faces, sv, len(source.neutral))
+        piece = pieces(source.faces, source.n_vertices)[1]
         nearest = piece[sv[cKDTree(D[sv]).query(target.neutral[tv])[1]]]
-        own = _pieces(target.faces, tv, target.n_vertices)[tv]
+        own = pieces(target.faces, target.n_vertices)[1][tv]
         vote = {p: np.bincount(nearest[own == p]).argmax() for p in np.unique(own)}
         chosen = np.array([vote[p] for p in own])
         for label in np.unique(chosen):
@@ -185,6 +176,8 @@ def follow_skin(target: Rig, plan: PartPlan, deltas: np.ndarray, root_gap: float
     point under the root nearest it (its piece's vertices no more than ``root_gap`` metres
     farther from the skin than the piece's nearest), so a strand keeps its shape as the lid
     carries it."""
+    from scipy.spatial import cKDTree
+
     follow = plan.vertices(target, ("lash", "attach"))
     skin_faces = np.flatnonzero(np.isin(target.face_part, [k for k, r in enumerate(plan.role) if r == "skin"]))
     out = np.array(deltas, copy=True)
@@ -196,10 +189,10 @@ def follow_skin(target: Rig, plan: PartPlan, deltas: np.ndarray, root_gap: float
     gap = np.linalg.norm(np.einsum("nc,ncj->nj", bary, target.neutral[corners]) - P, axis=1)
     lash = np.isin(follow, plan.vertices(target, ("lash",)))
     if lash.any():
-        piece = _pieces(target.faces, follow[lash], target.n_vertices)[follow]
-        nearest = {p: gap[lash & (piece == p)].min() for p in np.unique(piece[lash])}
-        root = lash & np.array([l and g <= nearest[p] + root_gap for l, g, p in zip(lash, gap, piece)])
-        roots = np.flatnonzero(root)
+        piece = pieces(target.faces, target.n_vertices)[1][follow]
+        nearest = np.full(piece.max() + 1, np.inf)
+        np.minimum.at(nearest, piece[lash], gap[lash])
+        roots = np.flatnonzero(lash & (gap <= nearest[piece] + root_gap))
         anchor = np.arange(len(follow))
         anchor[lash] = roots[cKDTree(P[roots]).query(P[lash])[1]]
         corners, bary = corners[anchor], bary[anchor]
