@@ -196,8 +196,9 @@ def multipart_head(source, deform=smooth_deformation):
 
 def quads(F: np.ndarray) -> list[list[int]]:
     """The triangles ``F`` as polygons, pairs that share an edge merged into quads (greedily,
-    each triangle once; each quad starts at a corner off the shared edge, so a reader's fan
-    cuts it along the other diagonal), as a quad-dominant export has them."""
+    each triangle once), as a quad-dominant export has them. Each quad starts at an end of
+    the shared edge, so a reader's fan cuts it back along that edge: the remeshed surface's
+    quads are far from planar, and the other diagonal would fold them."""
     edge_of = {}
     for t, (a, b, c) in enumerate(F.tolist()):
         for u, v, w in ((a, b, c), (b, c, a), (c, a, b)):
@@ -212,8 +213,7 @@ def quads(F: np.ndarray) -> list[list[int]]:
             twin = edge_of.get((v, u))
             if twin is not None and not used[twin[0]]:
                 used[twin[0]] = True
-                # Started at w, a reader's fan cuts the quad along the other diagonal (w, far corner).
-                out.append([w, u, twin[1], v])
+                out.append([u, twin[1], v, w])  # u -> the twin's far corner -> v -> w
                 break
         else:
             out.append([a, b, c])
