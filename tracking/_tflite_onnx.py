@@ -28,22 +28,17 @@ import tflite
 from onnx import TensorProto, helper, numpy_helper
 
 from physrig import ModelConversionError
+from tracking._tflite_tensor_ops import NCHW_TO_NHWC as _NCHW_TO_NHWC
+from tracking._tflite_tensor_ops import NHWC_TO_NCHW as _NHWC_TO_NCHW
+from tracking._tflite_tensor_ops import TensorOps, options as _options
 
 _OPS = {v: k for k, v in vars(tflite.BuiltinOperator).items() if not k.startswith("_")}
 _DTYPES = {tflite.TensorType.FLOAT32: np.float32, tflite.TensorType.FLOAT16: np.float16,
            tflite.TensorType.INT32: np.int32, tflite.TensorType.INT64: np.int64, tflite.TensorType.UINT8: np.uint8,
            tflite.TensorType.INT8: np.int8}
-_NHWC_TO_NCHW = [0, 3, 1, 2]
-_NCHW_TO_NHWC = [0, 2, 3, 1]
-SUPPORTED = ("DEQUANTIZE", "CONV_2D", "DEPTHWISE_CONV_2D", "PRELU", "RELU", "ADD", "MAX_POOL_2D", "PAD",
-             "RESHAPE", "CONCATENATION", "LOGISTIC")
-
-
-def _options(op, cls):
-    table = op.BuiltinOptions()
-    opts = cls()
-    opts.Init(table.Bytes, table.Pos)
-    return opts
+SUPPORTED = ("DEQUANTIZE", "CONV_2D", "DEPTHWISE_CONV_2D", "PRELU", "RELU", "ADD", "SUB", "MUL", "DIV",
+             "SQUARED_DIFFERENCE", "NEG", "SQRT", "RSQRT", "MEAN", "SUM", "TRANSPOSE", "STRIDED_SLICE",
+             "MAX_POOL_2D", "PAD", "RESHAPE", "CONCATENATION", "LOGISTIC")
 
 
 def _same_pads(size: int, kernel: int, stride: int, dilation: int) -> tuple[int, int]:
@@ -53,7 +48,7 @@ def _same_pads(size: int, kernel: int, stride: int, dilation: int) -> tuple[int,
     return total // 2, total - total // 2
 
 
-class _Converter:
+class _Converter(TensorOps):
     def __init__(self, buf: bytes, source: str):
         self.model = tflite.Model.GetRootAsModel(buf, 0)
         if self.model.SubgraphsLength() != 1:
@@ -261,17 +256,6 @@ class _Converter:
             return self.add_init(self.fresh("c"), self.as_nchw_const(arr))
         return self.name(i)
 
-    def op_add(self, op):
-        (a, b), out = self._io(op)
-        nchw = a in self.nchw or b in self.nchw
-        if nchw and not ({a, b} <= self.nchw) and self.constant(a) is None and self.constant(b) is None:
-            raise ModelConversionError(f"{self.source}: ADD of tensors in different layouts")
-        opts = _options(op, tflite.AddOptions)
-        y = self.node("Add", [self._operand(a, nchw), self._operand(b, nchw)])
-        self.names[out] = self.activation(y, opts.FusedActivationFunction(), self.fresh("act"))
-        if nchw:
-            self.nchw.add(out)
-
     def op_max_pool_2d(self, op):
         (x,), out = self._io(op)
         opts = _options(op, tflite.Pool2DOptions)
@@ -323,13 +307,13 @@ class _Converter:
         opts = _options(op, tflite.ConcatenationOptions)
         rank = len(self.shape(out))
         axis = opts.Axis() % rank
-        nchw = all(i in self.nchw for i in ins)
-        if any(i in self.nchw for i in ins) and not nchw:
+        nchw = any(i in self.nchw for i in ins)
+        if nchw and not all(i in self.nchw or self.constant(i) is not None for i in ins):
             raise ModelConversionError(f"{self.source}: CONCATENATION of tensors in different layouts")
         if nchw:
             axis = _NHWC_TO_NCHW.index(axis)
             self.nchw.add(out)
-        y = self.node("Concat", [self.name(i) for i in ins], axis=axis)
+        y = self.node("Concat", [self._operand(i, nchw) for i in ins], axis=axis)
         self.names[out] = self.activation(y, opts.FusedActivationFunction(), self.fresh("act"))
 
 

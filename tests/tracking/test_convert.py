@@ -79,7 +79,44 @@ def test_prelus_and_channel_pads_are_convolutions(model_dir):
     assert ops.count("Relu") == 69
 
 
-def test_unsupported_operator_is_named(model_dir):
+def test_blendshape_network_matches_the_tflite_interpreter(model_dir):
+    # Its input: 146 of the landmarks the converted landmark model finds on the real face
+    # (four crops), in pixels, and the same points with the mouth pulled open and the face
+    # squashed sideways; its 52 sigmoid scores agree with the interpreter's to 1e-4.
+    from ai_edge_litert.interpreter import Interpreter
+
+    from tracking import LandmarkModel, Roi
+    from tracking._blendshapes import SUBSET
+
+    interp = Interpreter(model_path=str(model_dir / "face_blendshapes.tflite"))
+    interp.allocate_tensors()
+    session = ort.InferenceSession(str(model_dir / "face_blendshapes.onnx"), providers=["CPUExecutionProvider"])
+    model = LandmarkModel(model_dir / "face_landmarks_detector.onnx")
+    inputs = []
+    for crop in face_crops(256):
+        pts = model.run(crop.astype(np.uint8), Roi(128.0, 128.0, 256.0, 256.0, 0.0)).points
+        inputs.append(pts[list(SUBSET)])
+        opened = pts.copy()
+        opened[[14, 17, 84, 87, 178, 181, 314, 317, 402, 405], 1] += 12.0  # the lower lip's points
+        inputs.append(opened[list(SUBSET)])
+        inputs.append(pts[list(SUBSET)] * (0.7, 1.0))
+    spread = []
+    for x in inputs:
+        x = x[None].astype(np.float32)
+        interp.set_tensor(interp.get_input_details()[0]["index"], x)
+        interp.invoke()
+        ref = interp.get_tensor(interp.get_output_details()[0]["index"])
+        got = session.run(None, {session.get_inputs()[0].name: x})[0]
+        assert got.shape == ref.shape == (52,)
+        assert np.abs(got - ref).max() <= 1e-4
+        spread.append(ref)
+    assert np.ptp(np.array(spread), axis=0).max() > 0.3  # the inputs really differ in what they say
+
+
+def test_unsupported_operator_is_named(model_dir, monkeypatch):
+    from tracking import _tflite_onnx
+
+    monkeypatch.setattr(_tflite_onnx, "SUPPORTED", tuple(op for op in _tflite_onnx.SUPPORTED if op != "MEAN"))
     blendshapes = (model_dir / "face_blendshapes.tflite").read_bytes()
     with pytest.raises(ModelConversionError, match=r"operator MEAN \(#0\) is not supported"):
         convert_tflite(blendshapes, "face_blendshapes.tflite")
