@@ -114,11 +114,11 @@ def contact_sheet(clip: Path, render: Path, out: Path, moments: int = 8) -> None
     sheet.save(out)
 
 
-def real_clip(py, task, clip: Path, work: Path) -> dict:
+def real_clip(py, task, clip: Path, work: Path, prior: list[str]) -> dict:
     render = work / f"{clip.stem}.mp4"
     weights_csv = work / f"{clip.stem}.csv"
     physrig("animate", clip, "--layout", "render", "-o", render, "--csv", weights_csv, "--csv-fps", "source",
-            "--no-cache")
+            "--no-cache", *prior)
     report = json.loads(render.with_suffix(".report.json").read_text())
     ours = read_csv_weights(weights_csv)
     seen = mediapipe_scores(py, task, clip)
@@ -171,7 +171,7 @@ def neutral_check(py, task, work: Path) -> None:
         print(f"the rig's {shape} alone: MediaPipe {shape} {s[shape][i]:.2f}, {other} {s[other][i]:.2f}")
 
 
-def synthetic(seeds: list[int], seconds: float, work: Path) -> None:
+def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str]) -> None:
     from rig import load_performance
 
     errors, rots = [], []
@@ -179,7 +179,7 @@ def synthetic(seeds: list[int], seconds: float, work: Path) -> None:
         d = work / f"synth{seed}"
         physrig("synth", "-o", d, "--seconds", seconds, "--random-state", seed)
         physrig("track", d / "video.mp4", "-o", d / "track.npz")
-        physrig("solve", d / "track.npz", "-o", d / "performance.npz")
+        physrig("solve", d / "track.npz", "-o", d / "performance.npz", *prior)
         perf = load_performance(d / "performance.npz")
         truth = np.load(d / "truth.npz")
         names = [str(n) for n in truth["names"]]
@@ -213,7 +213,10 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--no-synthetic", action="store_true", help="only the real clips")
     ap.add_argument("--no-real", action="store_true", help="only the neutral check and the synthetic chain")
+    ap.add_argument("--network-prior", default=None, metavar="NU",
+                    help="passed to animate and solve (0: the landmarks alone; default: physrig's default)")
     args = ap.parse_args()
+    prior = [] if args.network_prior is None else ["--network-prior", args.network_prior]
     args.out.mkdir(parents=True, exist_ok=True)
     py, task = mediapipe_python(), task_bundle()
     t0 = time.perf_counter()
@@ -221,7 +224,7 @@ def main() -> None:
     if not args.no_real:
         results = []
         for clip in args.clips or sorted(FOOTAGE.glob("*.mp4")):
-            results.append(real_clip(py, task, clip, args.out))
+            results.append(real_clip(py, task, clip, args.out, prior))
             print_clip(results[-1])
         med = lambda key: np.median([np.median(list(r[key].values())) for r in results])  # noqa: E731
         print(f"median over clips: agreement r {med('agree'):.2f}, cycle r {med('cycle'):.2f}, "
@@ -229,7 +232,7 @@ def main() -> None:
               f"L-R gap {med('gaps'):.2f}; contact sheets in {args.out}")
     neutral_check(py, task, args.out)
     if not args.no_synthetic:
-        synthetic(args.seeds, args.seconds, args.out)
+        synthetic(args.seeds, args.seconds, args.out, prior)
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 

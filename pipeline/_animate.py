@@ -41,7 +41,8 @@ class AnimateConfig:
     ``thickness`` (metres, None: the first of :attr:`rig.PhysicsLayer.THICKNESSES` the mesh
     takes) are the spring mesh's; ``start``/``end`` seconds of the video; ``csv``/``glb``/``pc2``/``report``
     the exports (None: not written, but the report, which defaults to :attr:`report_path`);
-    ``csv_fps`` the CSV's frame rate (None: the video's frames); ``physics_file`` a physics file
+    ``csv_fps`` the CSV's frame rate (None: the video's frames); ``network_prior`` the fit's
+    pull towards the blendshape network's scores (:class:`rig.FitOptions`' ``learned``; None its default, 0 off); ``physics_file`` a physics file
     (:func:`rig.read_physics`, saved by ``physrig studio``) whose settings and maps replace
     ``beta`` and the tissue's.
 
@@ -73,6 +74,7 @@ class AnimateConfig:
     focal: float | None = None
     neutral: tuple[float, float] | None = None
     calibrate: bool = True
+    network_prior: float | None = None
     cache: bool = True
     samples: int = 0
     physics_file: Path | None = None
@@ -176,7 +178,7 @@ class AnimateRun:
         from pipeline._embed import EMBEDDING_RECIPE, default_embedded_rig
         from pipeline._present import PresentSpec
         from render import even_size, has_audio
-        from rig import OnlineSolver, PhysicsLayer, face_paint, primitive_vertices
+        from rig import OnlineSolver, PhysicsLayer, face_paint, fit_options, primitive_vertices
         from tracking import TRACKER_REVISION, FaceTrackerOptions, VideoSource
 
         c = self.config
@@ -229,12 +231,13 @@ class AnimateRun:
         self.track_key = cache_key("track", __version__, TRACKER_REVISION, hash_file(self.video), c.start, c.end,
                                    repr(replace(self.tracker_options, model_dir=None)), face_models_fingerprint())
         self.solve_key = cache_key("solve", self.track_key, hash_file(default_rig_path()), EMBEDDING_RECIPE, c.focal,
-                                   c.neutral, c.calibrate)
+                                   c.neutral, c.calibrate, fit_options(c.network_prior))
         self.cached_track = self.cache.landmarks(self.track_key)
         self.cached_solve = self.cache.load("solve", self.solve_key) if self.cached_track is not None else None
         if self.cached_track is None:
             self.cache.status.setdefault("solve", "miss")
-        self.solver = OnlineSolver(self.source, (width, height), c.focal, c.neutral, c.calibrate)
+        self.solver = OnlineSolver(self.source, (width, height), c.focal, c.neutral, c.calibrate,
+                                   options=fit_options(c.network_prior))
 
     # ------------------------------------------------------------------ the stages
 

@@ -18,6 +18,7 @@ import numpy as np
 from physrig import NoFaceError, RigFormatError
 from physrig.axes import CV_TO_GL
 from pipeline._stages import Stage
+from tracking import SCORE_NAMES
 
 
 @dataclass
@@ -26,7 +27,8 @@ class Frame:
 
     ``index``: in the video; ``time``: seconds from ``--start``; ``rgb``: the picture
     (H, W, 3) uint8 until the left panel is made of it (then at its output size, or None);
-    ``landmarks`` (L, 2) pixels or None (no face); ``weights`` (K,) and ``pose`` (4, 4,
+    ``landmarks`` (L, 2) pixels or None (no face); ``scores`` (51,) the blendshape
+    network's reading of them, or None; ``weights`` (K,) and ``pose`` (4, 4,
     camera from rig, OpenCV axes) once fitted, None without a face; ``residual`` pixels;
     ``surface`` (n, 3, rig space) once simulated; ``image`` and ``shot``: the picture end's.
     """
@@ -35,6 +37,7 @@ class Frame:
     time: float
     rgb: np.ndarray | None = None
     landmarks: np.ndarray | None = None
+    scores: np.ndarray | None = None
     weights: np.ndarray | None = None
     pose: np.ndarray | None = None
     residual: float = math.nan
@@ -62,8 +65,8 @@ class Decode:
 
 
 class Track:
-    """Each frame's landmarks: the tracker's, written to a new cache entry as they come, or
-    a cached track's read back a frame at a time. Then the picture is cut down to what
+    """Each frame's landmarks and blendshape scores: the tracker's, written to a new cache
+    entry as they come, or a cached track's read back a frame at a time. Then the picture is cut down to what
     the render needs: the left panel at its output size (``panel``: (width, height)), or
     nothing without one, so that the frames held during the solve's warm-up stay small.
 
@@ -73,7 +76,7 @@ class Track:
     cache : StageCache
     key : str
         The track's cache key.
-    cached : (file, frames, landmarks) or None
+    cached : (file, frames, landmarks, scores) or None
         A cached track (:meth:`StageCache.landmarks`).
     landmarks : int
         Landmarks per frame the rig's embedding expects.
@@ -105,17 +108,22 @@ class Track:
         k = self.count
         self.count += 1
         if self.cached is not None:
-            fh, frames, L_cached = self.cached
-            if k >= frames or L_cached != self.L:
+            fh, frames, L_cached, S = self.cached
+            if k >= frames or L_cached != self.L or S != len(SCORE_NAMES):
                 raise RigFormatError("the cached track does not match the video; remove $PHYSRIG_HOME/animate")
-            L = np.frombuffer(fh.read(self.L * 8), dtype="<f4").reshape(self.L, 2)
-            item.landmarks = None if not np.isfinite(L).all() else L.astype(np.float64)
+            row = np.frombuffer(fh.read((2 * self.L + S) * 4), dtype="<f4")
+            L = row[:2 * self.L].reshape(self.L, 2)
+            present = np.isfinite(L).all()
+            item.landmarks = L.astype(np.float64) if present else None
+            item.scores = row[2 * self.L:].copy() if present else None
         else:
             result = self.tracker.detect_for_video(item.rgb, item.time * 1000.0 + k * 1e-6)
-            item.landmarks = result.landmarks
+            item.landmarks, item.scores = result.landmarks, result.scores
             if self.writer is not None:
-                row = np.full((self.L, 2), np.nan, "<f4") if result.landmarks is None else result.landmarks
-                self.writer.write(np.asarray(row, dtype="<f4").tobytes())
+                row = np.full(2 * self.L + len(SCORE_NAMES), np.nan, "<f4")
+                if result.landmarks is not None:
+                    row[:2 * self.L], row[2 * self.L:] = result.landmarks.ravel(), result.scores
+                self.writer.write(row.tobytes())
                 self.written += 1
         if self.panel is None:
             item.rgb = None
@@ -134,7 +142,7 @@ class Track:
     def commit(self) -> None:
         """Keep the new track in the cache (the run succeeded)."""
         if self.writer is not None:
-            self.cache.commit_landmarks(self.key, self.writer, self.written, self.L)
+            self.cache.commit_landmarks(self.key, self.writer, self.written, self.L, len(SCORE_NAMES))
             self.writer = None
 
     def abandon(self) -> None:
@@ -152,6 +160,8 @@ class Solve:
 
     def __init__(self, solver, cached: dict | None, landmarks: int, video: Path):
         self.solver, self.cached, self.L, self.video = solver, cached, landmarks, video
+        # Where each of the rig's shapes is among the network's scores (-1: not scored).
+        self._score_index = np.array([SCORE_NAMES.index(n) if n in SCORE_NAMES else -1 for n in solver.rig.names])
         self.rows: dict[int, tuple] = {}
         self._held: dict[int, Frame] = {}
 
@@ -167,7 +177,10 @@ class Solve:
             return
         self._held[item.index] = item
         L = item.landmarks if item.landmarks is not None else np.full((self.L, 2), np.nan)
-        for index, fit in self.solver.push(item.index, item.time, L):
+        scores = None
+        if item.scores is not None:
+            scores = np.where(self._score_index >= 0, item.scores[self._score_index], np.nan)
+        for index, fit in self.solver.push(item.index, item.time, L, scores):
             yield self._finish(self._held.pop(index), fit)
 
     def _finish(self, item: Frame, fit) -> Frame:

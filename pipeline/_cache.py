@@ -96,8 +96,8 @@ class StageCache:
                           stacklevel=2)
 
     def landmarks(self, key: str):
-        """A cached track's landmarks, to be read a frame at a time: an open file, its frame
-        count and landmarks per frame; or None."""
+        """A cached track's landmarks and blendshape scores, to be read a frame at a time: an
+        open file, its frame count, landmarks and scores per frame; or None."""
         if self.directory is None:
             return None
         path = self.directory / f"track-{key}.f32"
@@ -105,24 +105,25 @@ class StageCache:
         if meta is None or not path.is_file():
             self.status["track"] = "miss"
             return None
-        if "frames" not in meta or "landmarks" not in meta:
+        if not {"frames", "landmarks", "scores"} <= set(meta):
             self.status["track"] = "damaged (format), rebuilt"
             return None
-        frames, L = int(meta["frames"]), int(meta["landmarks"])
-        if path.stat().st_size != frames * L * 2 * 4:
+        frames, L, S = int(meta["frames"]), int(meta["landmarks"]), int(meta["scores"])
+        if path.stat().st_size != frames * (2 * L + S) * 4:
             self.status["track"] = "damaged (size), rebuilt"
             return None
-        return open(path, "rb"), frames, L
+        return open(path, "rb"), frames, L, S
 
     def landmark_writer(self, key: str):
-        """A temporary raw file for a track's landmarks (``<f4``, (L, 2) a frame), renamed into
+        """A temporary raw file for a track's landmarks and scores (``<f4``, a frame's (L, 2)
+        landmarks then its S scores), renamed into
         place by :meth:`commit_landmarks`; None when the cache is off."""
         if self.directory is None:
             return None
         self.directory.mkdir(parents=True, exist_ok=True)
         return open(partial_path(self.directory / f"track-{key}.f32"), "wb")
 
-    def commit_landmarks(self, key: str, fh, frames: int, L: int) -> None:
+    def commit_landmarks(self, key: str, fh, frames: int, L: int, S: int) -> None:
         fh.close()
         os.replace(fh.name, self.directory / f"track-{key}.f32")
-        self.save("track", key, frames=np.int64(frames), landmarks=np.int64(L))
+        self.save("track", key, frames=np.int64(frames), landmarks=np.int64(L), scores=np.int64(S))

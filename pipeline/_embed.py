@@ -50,8 +50,10 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
     ``responses``: also measure how the tracker's landmarks slide with the view (renders
     of the neutral from the GRID_YAW x GRID_PITCH directions) and move with each
     blendshape (a frontal render of each at weight 1): the embedding's ``view_offsets``
-    and ``motion``. Each tracked landmark is lifted onto its camera ray at the depth of
-    its surface point; the offsets are the lifted points less the surface points, rig space.
+    and ``motion``; and how the blendshape network reads the neutral and each shape
+    (the same frontal renders): ``score_response``. Each tracked landmark is lifted onto
+    its camera ray at the depth of its surface point; the offsets are the lifted points
+    less the surface points, rig space.
 
     Raises
     ------
@@ -64,10 +66,12 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
     from rig import LandmarkEmbedding
     from rig import closest_points
     from tracking import FaceDetector, LandmarkModel
+    from tracking import BlendshapeModel
 
     model_dir = Path(model_dir or face_model_dir())
     detector = FaceDetector(model_dir / "face_detector.onnx")
     model = LandmarkModel(model_dir / "face_landmarks_detector.onnx")
+    network = BlendshapeModel(model_dir / "face_blendshapes.onnx") if responses else None
 
     def track(frame):
         faces = detector.detect(frame.color)
@@ -109,7 +113,7 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
         contour[face_oval()] = True
         embedding = LandmarkEmbedding(tri, bary, mask, contour)
         if responses:
-            embedding = _measure_responses(embedding, rig, renderer, track)
+            embedding = _measure_responses(embedding, rig, renderer, track, network)
     return embedding, EmbeddingReport(len(estimates), spread)
 
 
@@ -122,9 +126,12 @@ def _lift(renderer, pose: np.ndarray, surface: np.ndarray, tracked: np.ndarray) 
     return (world - pose[:3, 3]) @ pose[:3, :3]
 
 
-def _measure_responses(embedding, rig, renderer, track):
+def _measure_responses(embedding, rig, renderer, track, network=None):
     """``embedding`` with the tracker's view offsets and motion measured on renders (see
-    :func:`build_embedding`); whatever the tracker misses is left to the surface."""
+    :func:`build_embedding`), and (given the blendshape ``network``) its reading of the
+    neutral and of each shape at weight 1; whatever the tracker misses is left to the surface."""
+    from tracking import scores_for
+
     base = embedding.points(rig.neutral, rig.faces)
     keep = embedding.mask[:, None]
     table = np.full((len(GRID_YAW), len(GRID_PITCH)) + base.shape, np.nan)
@@ -144,20 +151,30 @@ def _measure_responses(embedding, rig, renderer, track):
         table[i, j] = table[ni, nj]
     motion = embedding.surface_motion(rig.deltas, rig.faces)
     rest = base + table[front]  # the frontal neutral, as tracked
-    for k in range(len(rig.deltas)):
-        w = np.zeros(len(rig.deltas))
+    K = len(rig.deltas)
+    response = np.full((2, K), np.nan)  # the network's score of each shape: at rest, at weight 1
+
+    def read(points, k=slice(None)):
+        if network is None or points is None:
+            return np.nan
+        return scores_for(rig.names, network.run(points))[k]
+
+    response[0] = read(track(renderer.render(rig.neutral, np.eye(4))))
+    for k in range(K):
+        w = np.zeros(K)
         w[k] = 1.0
         V = rig.evaluate(w)
         points = track(renderer.render(V, np.eye(4)))
+        response[1, k] = read(points, k)
         if points is not None:  # the image-plane motion the tracker saw; depth from the surface
             moved = _lift(renderer, np.eye(4), embedding.points(V, rig.faces), points) - rest
             motion[:, :2, k] = np.where(keep, moved[:, :2], motion[:, :2, k])
     return replace(embedding, view_yaw=np.array(GRID_YAW), view_pitch=np.array(GRID_PITCH),
-                   view_offsets=table, motion=motion)
+                   view_offsets=table, motion=motion, score_response=None if network is None else response)
 
 
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 2
+EMBEDDING_RECIPE = 3
 
 
 def cached_embedding(rig, directory: Path):

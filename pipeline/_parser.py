@@ -70,6 +70,9 @@ def _beta(text: str) -> float | Path:
     raise argparse.ArgumentTypeError(f"expected a number >= 0 or a .json/.npy map, found {text!r}")
 
 
+_NETWORK_PRIOR_HELP = ("how strongly each weight is pulled towards what MediaPipe's blendshape network reads in the "
+                       "landmarks, measured from the performer's neutral (a learned prior inside the subspace fit, "
+                       "which still fits the landmarks; 0: the landmarks alone; default 0.1)")
 _CSV_FPS_HELP = ("the CSV's frame rate: the weights and head pose resampled to it (Live Link Face records at "
                  "60, and Unreal's importer reads only 30 or 60), or 'source' for a row per video frame")
 
@@ -137,6 +140,7 @@ def _animate_options(an: argparse.ArgumentParser, exports: bool = True) -> None:
     an.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
                     help="seconds of neutral face for the calibration (default: the least expressive second of the first two)%(default).0s")
     an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
+    an.add_argument("--network-prior", type=_non_negative(float), default=None, metavar="NU", help=_NETWORK_PRIOR_HELP)
     an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache (tracks, solves, "
                     "clones; the landmark embedding is kept as every command keeps it)")
     an.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0, help="MSAA samples under EGL")
@@ -221,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
                     help="seconds of neutral face for the calibration (default: the least expressive second)%(default).0s")
     so.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
+    so.add_argument("--network-prior", type=_non_negative(float), default=None, metavar="NU", help=_NETWORK_PRIOR_HELP)
 
     sy = sub.add_parser("synth", formatter_class=fmt, help="render a synthetic performance with exact ground truth",
                         description="A rig performs random expressions while the head turns and moves; writes "

@@ -29,6 +29,9 @@ class SolveConfig:
         Seconds of neutral face for the actor calibration; None: the least expressive second.
     calibrate : bool
         Calibrate the performer against the rig.
+    network_prior : float
+        The fit's pull towards the blendshape network's scores (:class:`rig.FitOptions`'
+        ``learned``); None its default, 0 fits the landmarks alone.
     """
 
     track: Path
@@ -39,6 +42,7 @@ class SolveConfig:
     focal: float | None = None
     neutral: tuple[float, float] | None = None
     calibrate: bool = True
+    network_prior: float | None = None
 
 
 def run_solve(config: SolveConfig):
@@ -46,7 +50,7 @@ def run_solve(config: SolveConfig):
     from export import EXPORTERS, Take, write_exports
     from physrig.io import check_writable
     from pipeline._embed import default_embedded_rig
-    from rig import load_rig, save_performance, solve_track
+    from rig import fit_options, load_rig, save_performance, solve_track
     from tracking import load_track
 
     check_writable(config.output, "performance file")
@@ -54,7 +58,8 @@ def run_solve(config: SolveConfig):
         check_writable(config.csv, EXPORTERS[".csv"].what)
     track = load_track(config.track)
     rig = load_rig(config.rig) if config.rig is not None else default_embedded_rig()
-    perf = solve_track(track, rig, focal=config.focal, neutral=config.neutral, calibrate_actor=config.calibrate)
+    perf = solve_track(track, rig, focal=config.focal, neutral=config.neutral, calibrate_actor=config.calibrate,
+                       options=fit_options(config.network_prior))
     save_performance(config.output, perf)
     if len(track) > 1:
         fps = (len(track) - 1) / max(float(track.timestamps[-1] - track.timestamps[0]), 1e-9)

@@ -101,21 +101,24 @@ def video_motion(path: Path, character, seconds: float):
     from pipeline._embed import default_embedded_rig
     from rig import solve_track
     from tracking import FaceTracker, FaceTrackerOptions, Track, VideoSource
+    from tracking import SCORE_NAMES
 
-    pts, times = [], []
+    pts, scores, times = [], [], []
     with VideoSource(path) as video, FaceTracker(FaceTrackerOptions()) as tracker:
         for frame in video:
             if frame.time > seconds:
                 break
             result = tracker.detect_for_video(frame.rgb, frame.time * 1000.0 + 1e-3 * frame.index)
             pts.append(np.full((478, 2), np.nan) if result.landmarks is None else result.landmarks)
+            scores.append(np.full(len(SCORE_NAMES), np.nan) if result.scores is None else result.scores)
             times.append(frame.time)
             size = video.size
         fps = video.fps
     if not times:
         raise UsageError(f"{path} has no frames in its first {seconds:g} s")
     lm = np.asarray(pts, np.float32)
-    track = Track(lm, lm, np.ones(len(lm), np.float32), np.asarray(times), tuple(size), str(path))
+    track = Track(lm, lm, np.ones(len(lm), np.float32), np.asarray(times), tuple(size), str(path),
+                  np.asarray(scores, np.float32))
     source = default_embedded_rig()
     perf = solve_track(track, source)
     W = np.zeros((len(times), len(character.names)))

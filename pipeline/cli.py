@@ -33,7 +33,8 @@ def _cmd_solve(args) -> int:
     from pipeline._solve import SolveConfig, run_solve
 
     config = SolveConfig(track=args.track, output=args.output, rig=args.rig, csv=args.csv, csv_fps=args.csv_fps,
-                         focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration)
+                         focal=args.focal, neutral=args.neutral, calibrate=not args.no_calibration,
+                         network_prior=args.network_prior)
     perf = run_solve(config)
     n = int(perf.present.sum())
     print(f"wrote {config.output}: {n} of {len(perf.present)} frames fitted, focal {perf.K[0, 0]:.0f} px, "
@@ -123,7 +124,8 @@ def _animate_options(args) -> dict:
                 frequency=args.frequency, damping_ratio=args.damping_ratio, density=args.density,
                 thickness=args.thickness, physics=not args.no_physics, layout=args.layout, csv_fps=args.csv_fps,
                 start=args.start, end=args.end, focal=args.focal, neutral=args.neutral,
-                calibrate=not args.no_calibration, cache=not args.no_cache, samples=args.samples,
+                calibrate=not args.no_calibration, network_prior=args.network_prior, cache=not args.no_cache,
+                samples=args.samples,
                 physics_file=args.physics_file)
 
 

@@ -13,7 +13,7 @@ from rig._closest import closest_points
 from rig._cloning import CloneOptions, CloneResult, clone_rig
 from rig._correspondence import SurfaceMap
 from rig._files import check_rig_output, load_performance, load_rig, save_performance, save_rig
-from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp
+from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp, fit_options
 from rig._gaze import eye_rotations, gaze
 from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, write_glb
 from rig._makehuman import build_head_rig, parse_target
@@ -56,6 +56,7 @@ __all__ = [
     "CloneOptions",
     "CloneResult",
     "FitOptions",
+    "fit_options",
     "FrameFit",
     "LandmarkEmbedding",
     "Mesh",

@@ -4,7 +4,11 @@ For frame t, with landmark j embedded at barycentric point b_j of the rig,
 ``p_j(a) = b_j · (M0 + Σ a_i B_i)``, a pinhole camera ``K`` and pose ``(R, t)``
 (camera from rig, OpenCV axes: x right, y down, z forward):
 
-    min_{R,t,a}  Σ_j w_j |π(K (R p_j(a) + t)) - l_tj|²  +  λ|a|²  +  μ|a - a_{t-1}|²,   0 <= a <= 1
+    min_{R,t,a}  Σ_j w_j |π(K (R p_j(a) + t)) - l_tj|²  +  λ|a|²  +  μ|a - a_{t-1}|²  +  ν|a - s_t|²,
+                 0 <= a <= 1
+
+where s_t is the blendshape network's reading of the frame's landmarks (a learned prior,
+measured from the performer's neutral; ν = 0 without it)
 
 (docs/design.md, "The subspace fit"), solved by Gauss-Newton steps on the pose and the
 weights together, the weights' bounds kept by a box-constrained quadratic program
@@ -119,6 +123,11 @@ class FitOptions:
     pose_only : bool
         Hold the weights where they start (0 on a frame that follows no fitted frame) and
         fit the head pose alone (the actor calibration, on neutral frames).
+    learned : float
+        The pull of each weight towards the blendshape network's score for it, where a
+        frame has scores (:meth:`SubspaceFitter.fit`'s ``scores``), in the units of λ; 0
+        fits the landmarks alone. The default was chosen on the real clips of
+        ``../shared/footage`` and synthetic performances (docs/design.md, "The learned prior").
     """
 
     l2: float = 1e-2
@@ -127,6 +136,12 @@ class FitOptions:
     iterations: int = 1
     first_iterations: int = 6
     pose_only: bool = False
+    learned: float = 0.1
+
+
+def fit_options(network_prior: float | None = None) -> FitOptions:
+    """The default fit, with the blendshape network's pull ``network_prior`` (None: the default)."""
+    return FitOptions() if network_prior is None else FitOptions(learned=network_prior)
 
 
 @dataclass
@@ -220,8 +235,14 @@ class SubspaceFitter:
             raise NoFaceError("the head pose could not be found from these landmarks")
         return _rotation(rvec), tvec.ravel()
 
-    def fit(self, landmarks: np.ndarray, start: FrameFit | None = None, steps: int | None = None) -> FrameFit:
+    def fit(self, landmarks: np.ndarray, start: FrameFit | None = None, steps: int | None = None,
+            scores: np.ndarray | None = None) -> FrameFit:
         """Fit one frame's landmarks (L, 2) pixels; NaN rows are ignored.
+
+        ``scores`` (K,): the blendshape network's reading of this frame, measured from the
+        performer's neutral, in the rig's shape order (NaN where it has none); each weight
+        is pulled, with the options' ``learned``, towards the weight at which the network
+        reads this rig alike (:meth:`rig.LandmarkEmbedding.score_targets`).
 
         ``start``: begin from this pose and these weights instead of the previous frame's
         (or EPnP's), with no temporal prior; ``steps`` Gauss-Newton steps (default: the
@@ -266,6 +287,11 @@ class SubspaceFitter:
         target = np.zeros(6 + K_w)
         if prev is not None:
             target[6:] = opts.temporal * prev.weights
+        if scores is not None and opts.learned > 0:
+            aim = emb.score_targets(np.asarray(scores, dtype=np.float64))
+            known = np.isfinite(aim)
+            prior[6:][known] += opts.learned
+            target[6:][known] += opts.learned * aim[known]
         diag = np.arange(6 + K_w)
         x0 = np.zeros(6 + K_w)
         scale = None

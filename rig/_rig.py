@@ -93,6 +93,10 @@ class LandmarkEmbedding:
         Each landmark's motion per unit of each blendshape weight as the tracker sees it
         (rig space, metres; the depth component is the surface's). None: the surface
         points' motion.
+    score_response : ndarray, float64, (2, K), or None
+        The blendshape network's score for each shape on frontal renders of the rig: of
+        the neutral, and of that shape alone at weight 1 (NaN for a shape it does not
+        score). How the network reads this rig; :meth:`score_targets` corrects for it.
     """
 
     triangle: np.ndarray
@@ -103,9 +107,13 @@ class LandmarkEmbedding:
     view_pitch: np.ndarray | None = None
     view_offsets: np.ndarray | None = None
     motion: np.ndarray | None = None
+    score_response: np.ndarray | None = None
 
     #: The optional arrays, as named in a rig file (``landmark_<name>``).
-    OPTIONAL = ("contour", "view_yaw", "view_pitch", "view_offsets", "motion")
+    OPTIONAL = ("contour", "view_yaw", "view_pitch", "view_offsets", "motion", "score_response")
+    #: A shape whose score rises less than this from weight 0 to 1 is not rescaled: the
+    #: rescaling of a faint response turns the network's cross-talk into large weights.
+    MIN_SCORE_RISE = 0.3
 
     def __post_init__(self):
         L = len(self.triangle)
@@ -118,6 +126,28 @@ class LandmarkEmbedding:
                 raise RigFormatError("the landmark embedding's view grid is damaged")
         if self.motion is not None and self.motion.shape[:2] != (L, 3):
             raise RigFormatError("the landmark embedding's motion has the wrong shape")
+        if self.score_response is not None and (self.score_response.ndim != 2 or len(self.score_response) != 2):
+            raise RigFormatError("the landmark embedding's score response is damaged")
+
+    def score_targets(self, scores: np.ndarray) -> np.ndarray:
+        """The weights (K,) at which the network would read this rig as it read the
+        performer, to first order: ``scores`` (K,), each measured from the performer's
+        neutral (0 neutral, 1 full), scaled by the span the shape's score could rise
+        (1 less its reading of the rig's neutral) over the span it does rise from weight 0
+        to 1 (at most weight 1). A shape whose reading rises less than
+        :attr:`MIN_SCORE_RISE` (or one not measured) keeps its score; NaN stays NaN.
+
+        The measured curve is not inverted point by point: the network reads most shapes
+        convexly (little until half weight), and its inverse there would turn a reading's
+        noise into large weights."""
+        if self.score_response is None:
+            return scores
+        rest, top = self.score_response
+        rise = top - rest
+        out = np.array(scores, dtype=np.float64)
+        read = np.isfinite(scores) & (rise >= self.MIN_SCORE_RISE)
+        out[read] = np.minimum(1.0, scores[read] * (1.0 - rest[read]) / rise[read])
+        return out
 
     def points(self, V: np.ndarray, F: np.ndarray) -> np.ndarray:
         """The landmarks' surface points (L, 3) on the mesh ``V`` (n, 3) / ``F`` (m, 3)."""

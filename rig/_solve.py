@@ -10,6 +10,7 @@ as a stream delivers them.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -189,6 +190,26 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
     return offsets[nn].mean(axis=1)
 
 
+def relative_scores(scores: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Blendshape scores (T, K) measured from the performer's neutral: each shape's median
+    score on ``frames`` (neutral ones) becomes 0 and 1 stays 1. The network reads some
+    faces at rest as half squinting or smiling; the fit's prior should not."""
+    return _from_rest(scores, _rest(scores[frames]))
+
+
+def _rest(scores: np.ndarray) -> np.ndarray:
+    """Each shape's median score (K,) over neutral frames' scores (n, K); 0 where none."""
+    if len(scores) == 0 or not np.isfinite(scores).any():
+        return np.zeros(scores.shape[1])
+    with warnings.catch_warnings():  # a shape the network never scores (tongueOut) is all NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nan_to_num(np.nanmedian(scores, axis=0), nan=0.0)
+
+
+def _from_rest(scores: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    return np.clip((scores - rest) / np.maximum(1.0 - rest, 0.05), 0.0, 1.0)
+
+
 def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0) -> np.ndarray:
     """Frame indices of the ``seconds``-long window with the smallest mean total weight
     (whole windows only: one that the end of the track cuts short is not compared, unless
@@ -209,7 +230,9 @@ def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float
 
 def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, float] | None = None,
                 calibrate_actor: bool = True, options=None, on_frame=None) -> Performance:
-    """Fit every present frame of ``track`` to ``rig`` (see the module's notes)."""
+    """Fit every present frame of ``track`` to ``rig`` (see the module's notes); where the
+    track has blendshape scores (``track.scores_for``), each frame's weights are pulled
+    towards them, measured from the calibration's neutral frames (:func:`relative_scores`)."""
     if rig.embedding is None:
         raise RigFormatError("the rig has no landmark embedding; build one with `physrig embed --rig RIG -o RIG_EMBEDDED`")
     L = len(rig.embedding.triangle)
@@ -225,7 +248,9 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
     K = intrinsics(f, width, height)
     options = options or FitOptions()
 
-    def run(offsets):
+    scores = track.scores_for(rig.names) if getattr(track, "scores", None) is not None else None
+
+    def run(offsets, scores=None):
         fitter = SubspaceFitter(rig, K, options, offsets)
         T = len(landmarks)
         W = np.full((T, len(rig.names)), np.nan)
@@ -235,7 +260,7 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
             if k not in present_set:
                 fitter.reset()  # an absent frame: the next present one starts cleanly
             else:
-                r = fitter.fit(landmarks[k])
+                r = fitter.fit(landmarks[k], scores=None if scores is None else scores[k])
                 W[k], res[k] = r.weights, r.residual
                 pose[k] = np.eye(4)
                 pose[k, :3, :3], pose[k, :3, 3] = r.R, r.t
@@ -255,7 +280,9 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
             W0, _, _ = run(None)
             frames = np.intersect1d(least_expressive(W0, track.timestamps), present)
         offsets = calibrate(rig, K, landmarks, frames)
-    W, pose, res = run(offsets)
+        if scores is not None:
+            scores = relative_scores(scores, frames)
+    W, pose, res = run(offsets, scores)
     return Performance(W, list(rig.names), pose, K, res, track.timestamps, offsets, eye_gaze(rig, W))
 
 
@@ -300,41 +327,46 @@ class OnlineSolver:
         self.K = None
         self.offsets = np.zeros((len(rig.embedding.triangle), 3))
         self.calibration_frames = np.zeros(0, dtype=np.int64)
-        self._held: list[tuple[int, float, np.ndarray]] = []
+        self._held: list[tuple[int, float, np.ndarray, np.ndarray | None]] = []
+        self._rest_scores: np.ndarray | None = None  # each shape's score on the neutral frames
 
     @staticmethod
     def _present(landmarks: np.ndarray) -> bool:
         return int(np.isfinite(landmarks).all(axis=1).sum()) >= 6
 
-    def push(self, index: int, timestamp: float, landmarks: np.ndarray) -> list[tuple[int, object]]:
-        """Add one frame's landmarks (L, 2), NaN when absent. Returns the frames fitted now as
+    def push(self, index: int, timestamp: float, landmarks: np.ndarray,
+             scores: np.ndarray | None = None) -> list[tuple[int, object]]:
+        """Add one frame's landmarks (L, 2), NaN when absent, and the blendshape network's
+        scores (K,) in the rig's shape order (or None). Returns the frames fitted now as
         ``(index, FrameFit or None)`` (None: no face)."""
         L = len(self.rig.embedding.triangle)
         if landmarks.shape != (L, 2):
             raise RigFormatError(f"the track has {landmarks.shape[0]} landmarks per frame, the rig's embedding {L}; "
                                  "track and rig do not match")
         if self.fitter is None:
-            self._held.append((index, timestamp, np.asarray(landmarks, dtype=np.float64)))
-            faces = sum(self._present(l) for _, _, l in self._held)
+            self._held.append((index, timestamp, np.asarray(landmarks, dtype=np.float64), scores))
+            faces = sum(self._present(l) for _, _, l, _ in self._held)
             if (timestamp >= self.until and faces >= 6) or timestamp >= self.until + self.MAX_WAIT:
                 return self._start()
             return []
-        return [(index, self._fit(landmarks))]
+        return [(index, self._fit(landmarks, scores))]
 
     def finish(self) -> list[tuple[int, object]]:
         """The frames still held (a clip shorter than the warm-up)."""
         return self._start() if self.fitter is None and self._held else []
 
-    def _fit(self, landmarks):
+    def _fit(self, landmarks, scores=None):
         if not self._present(landmarks):
             self.fitter.reset()  # an absent frame: the next present one starts cleanly
             return None
-        return self.fitter.fit(np.asarray(landmarks, dtype=np.float64))
+        if scores is not None and self._rest_scores is not None:
+            scores = _from_rest(scores, self._rest_scores)
+        return self.fitter.fit(np.asarray(landmarks, dtype=np.float64), scores=scores)
 
     def _start(self) -> list[tuple[int, object]]:
         held, self._held = self._held, []
-        landmarks = np.stack([l for _, _, l in held])
-        times = np.array([t for _, t, _ in held])
+        landmarks = np.stack([l for _, _, l, _ in held])
+        times = np.array([t for _, t, _, _ in held])
         present = np.flatnonzero([self._present(l) for l in landmarks])
         width, height = self.size
         if self.focal is None:
@@ -355,5 +387,8 @@ class OnlineSolver:
                 frames = np.intersect1d(least_expressive(W0, times), present)
             self.offsets = calibrate(self.rig, self.K, landmarks, frames)
             self.calibration_frames = np.array([held[k][0] for k in frames])
+            rest = [held[k][3] for k in frames if held[k][3] is not None]
+            if rest:
+                self._rest_scores = _rest(np.stack(rest))
         self.fitter = SubspaceFitter(self.rig, self.K, options, self.offsets)
-        return [(index, self._fit(l)) for (index, _, l) in held]
+        return [(index, self._fit(l, s)) for (index, _, l, s) in held]

@@ -1,5 +1,7 @@
 """Tracking: video decoding, face detection, landmark models (ONNX on onnxruntime), the tracking loop."""
 
+from tracking._blendshapes import NAMES as SCORE_NAMES
+from tracking._blendshapes import BlendshapeModel, scores_for
 from tracking._canonical import canonical_face
 from tracking._detector import Detection, FaceDetector, ssd_anchors, weighted_nms
 from tracking._filter import OneEuroFilter, OneEuroParams
@@ -10,6 +12,8 @@ from tracking._tracker import TRACKER_REVISION, FaceTracker, FaceTrackerOptions,
 from tracking._video import Frame, VideoSource
 
 __all__ = [
+    "BlendshapeModel",
+    "SCORE_NAMES",
     "canonical_face",
     "Detection",
     "FaceDetector",
@@ -31,6 +35,7 @@ __all__ = [
     "convert_tflite_file",
     "load_track",
     "save_track",
+    "scores_for",
     "ssd_anchors",
     "track_video",
     "weighted_nms",

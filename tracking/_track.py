@@ -11,10 +11,14 @@ import numpy as np
 from physrig import NoFaceError, RigFormatError
 from physrig.files import read_npz, require
 from physrig.io import atomic_output
+from tracking._blendshapes import NAMES as SCORE_NAMES
+from tracking._blendshapes import scores_for
 from tracking._tracker import FaceTracker, FaceTrackerOptions
 from tracking._video import VideoSource
 
-TRACK_FORMAT_VERSION = 1
+TRACK_FORMAT_VERSION = 2
+#: Versions :func:`load_track` reads: version 1 has no blendshape scores.
+READABLE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,10 @@ class Track:
         ``(width, height)`` of the upright frames.
     source : str
         The video's path.
+    scores : ndarray, float32, (T, 51) or None
+        The blendshape network's scores of the filtered landmarks
+        (``tracking._blendshapes.NAMES`` order); NaN where absent; None for a track
+        made without them.
     """
 
     landmarks: np.ndarray
@@ -43,6 +51,7 @@ class Track:
     timestamps: np.ndarray
     frame_size: tuple[int, int]
     source: str
+    scores: np.ndarray | None = None
 
     @property
     def present(self) -> np.ndarray:
@@ -52,14 +61,20 @@ class Track:
     def __len__(self) -> int:
         return len(self.timestamps)
 
+    def scores_for(self, names) -> np.ndarray | None:
+        """The blendshape scores (T, len(names)) for the shapes ``names`` (NaN for one the
+        network does not score); None for a track without scores."""
+        return None if self.scores is None else scores_for(names, self.scores)
+
 
 def save_track(path: str | Path, track: Track) -> None:
     """Write ``track`` as ``.npz`` (atomically; plain arrays, ``allow_pickle=False``)."""
+    extra = {} if track.scores is None else {"scores": np.asarray(track.scores, np.float32)}
     with atomic_output(path, "track file") as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(
             fh, format_version=np.int64(TRACK_FORMAT_VERSION), landmarks=track.landmarks,
             raw_landmarks=track.raw_landmarks, presence=track.presence, timestamps=track.timestamps,
-            frame_size=np.asarray(track.frame_size, dtype=np.int64), source=np.asarray(track.source),
+            frame_size=np.asarray(track.frame_size, dtype=np.int64), source=np.asarray(track.source), **extra,
         )
 
 
@@ -82,12 +97,13 @@ def load_track(path: str | Path) -> Track:
         return RigFormatError(f"{where}: {problem}; {hint}")
 
     version = require(z, "format_version", RigFormatError, where, "iu", 0)
-    if int(version) != TRACK_FORMAT_VERSION:
+    if int(version) not in READABLE_VERSIONS:
         raise bad(f"track format version {int(version)}, expected {TRACK_FORMAT_VERSION}")
     with np.errstate(over="ignore", invalid="ignore"):  # values beyond float32 become inf, refused below
         landmarks = require(z, "landmarks", RigFormatError, where, "f", 3).astype(np.float32)
         raw = require(z, "raw_landmarks", RigFormatError, where, "f", 3).astype(np.float32)
         presence = require(z, "presence", RigFormatError, where, "f", 1).astype(np.float32)
+        scores = require(z, "scores", RigFormatError, where, "f", 2).astype(np.float32) if "scores" in z else None
     times = require(z, "timestamps", RigFormatError, where, "f", 1, finite=True)
     size = require(z, "frame_size", RigFormatError, where, "iu", 1)
     source = require(z, "source", RigFormatError, where, "U", 0)
@@ -98,6 +114,8 @@ def load_track(path: str | Path) -> Track:
                   f"presence {presence.shape} (expected (T, L, 2) and (T,))")
     if T == 0:
         raise bad("it holds no frames")
+    if scores is not None and (scores.shape != (T, len(SCORE_NAMES)) or np.isinf(scores).any()):
+        raise bad(f"its scores are {scores.shape}, expected ({T}, {len(SCORE_NAMES)}) finite or NaN values")
     if (np.diff(times) <= 0).any():
         k = int(np.flatnonzero(np.diff(times) <= 0)[0])
         raise bad(f"its timestamps do not increase (frame {k + 1}: {times[k + 1]:.4f} s after {times[k]:.4f} s)")
@@ -114,7 +132,8 @@ def load_track(path: str | Path) -> Track:
         if len(flat):
             raise bad(f"in {len(flat)} frames (the first: {int(flat[0])}) every landmark lies at one point: "
                       "not a tracked face")
-    return Track(landmarks, raw, presence, times.astype(np.float64), (int(size[0]), int(size[1])), str(source))
+    return Track(landmarks, raw, presence, times.astype(np.float64), (int(size[0]), int(size[1])), str(source),
+                 scores)
 
 
 def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptions(), allow_empty: bool = False,
@@ -128,7 +147,7 @@ def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptio
     allow_empty : bool
         Return a track with no face instead of raising :class:`NoFaceError`.
     """
-    pts, raw, presence, times = [], [], [], []
+    pts, raw, presence, times, scores = [], [], [], [], []
     size = None
     with VideoSource(path) as video, FaceTracker(options) as tracker:
         last_ms = -np.inf
@@ -142,12 +161,13 @@ def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptio
             pts.append(nan if result.landmarks is None else result.landmarks)
             raw.append(nan if result.raw_landmarks is None else result.raw_landmarks)
             presence.append(result.presence)
+            scores.append(np.full(len(SCORE_NAMES), np.nan) if result.scores is None else result.scores)
             times.append(frame.time)
             size = video.size
             if on_frame is not None:
                 on_frame(frame.index, frame, result)
     track = Track(np.asarray(pts, np.float32), np.asarray(raw, np.float32), np.asarray(presence, np.float32),
-                  np.asarray(times, np.float64), tuple(size), str(path))
+                  np.asarray(times, np.float64), tuple(size), str(path), np.asarray(scores, np.float32).reshape(-1, len(SCORE_NAMES)))
     if not track.present.any() and not allow_empty:
         raise NoFaceError(f"no face found in {len(track)} frames of {path}; check the video, or pass --allow-empty")
     return track

@@ -18,6 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from physrig import UsageError
+from tracking._blendshapes import BlendshapeModel
 from tracking._detector import Detection, FaceDetector
 from tracking._filter import OneEuroFilter, OneEuroParams
 from tracking._landmarks import LandmarkModel, LandmarkResult
@@ -30,8 +31,8 @@ class FaceTrackerOptions:
     Attributes
     ----------
     model_dir : Path or None
-        Folder with ``face_detector.onnx`` and ``face_landmarks_detector.onnx``;
-        None for the built default assets.
+        Folder with ``face_detector.onnx``, ``face_landmarks_detector.onnx`` and
+        ``face_blendshapes.onnx``; None for the built default assets.
     min_detection_confidence : float
         Detector score threshold.
     min_presence : float
@@ -72,6 +73,9 @@ class FaceTrackerResult:
         Whether the detector ran on this frame.
     faces : list of Detection
         The detector's faces this frame (empty when it did not run).
+    scores : ndarray (51,) float32 or None
+        The blendshape network's scores of the filtered landmarks
+        (``tracking._blendshapes.NAMES`` order); None when no face is present.
     """
 
     landmarks: np.ndarray | None
@@ -79,6 +83,7 @@ class FaceTrackerResult:
     presence: float
     detected: bool
     faces: list[Detection]
+    scores: np.ndarray | None = None
 
     @property
     def present(self) -> bool:
@@ -86,7 +91,7 @@ class FaceTrackerResult:
 
 
 #: Bumped when the tracking loop's results change (caches of tracks made by an older loop are not reused).
-TRACKER_REVISION = 2
+TRACKER_REVISION = 3
 
 
 class Tracker(Protocol):
@@ -119,6 +124,7 @@ class FaceTracker:
         self._detector = FaceDetector(Path(model_dir) / "face_detector.onnx", options.min_detection_confidence, options.threads,
                                        options.spin)
         self._landmarks = LandmarkModel(Path(model_dir) / "face_landmarks_detector.onnx", options.threads, options.spin)
+        self._blendshapes = BlendshapeModel(Path(model_dir) / "face_blendshapes.onnx", options.threads, options.spin)
         self._filter = OneEuroFilter(options.smoothing) if options.smoothing is not None else None
         self._last: LandmarkResult | None = None
         self._last_centre: np.ndarray | None = None
@@ -177,10 +183,10 @@ class FaceTracker:
         smooth = result.points
         if self._filter is not None:
             smooth = self._filter(result.points, timestamp_ms / 1000.0, scale=result.roi.w / 1.5)
-        return FaceTrackerResult(smooth, result.points, result.presence, detected, faces)
+        return FaceTrackerResult(smooth, result.points, result.presence, detected, faces, self._blendshapes.run(smooth))
 
     def close(self) -> None:
-        self._detector = self._landmarks = None
+        self._detector = self._landmarks = self._blendshapes = None
 
     def __enter__(self) -> "FaceTracker":
         return self

@@ -188,15 +188,21 @@ def test_ctrl_c_leaves_no_output_and_a_trustworthy_cache(clip, tmp_path):
     home = tmp_path / "home"
     cache_home_with_assets(home)
     env = dict(os.environ, PHYSRIG_HOME=str(home))
+    # The calibration on the first half second: the solve starts after 15 frames, not the
+    # default warm-up's 60 of the clip's 75.
     cmd = [sys.executable, "-m", "pipeline", "animate", str(clip / "video.mp4"), "-o", str(tmp_path / "out.mp4"),
-           "--pc2", str(tmp_path / "a.pc2")]
+           "--pc2", str(tmp_path / "a.pc2"), "--neutral", "0:0.5"]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # Interrupt well into the stages: once the streamed track (a temporary file until the
-    # run ends) holds 60 frames, the solve has started and frames are being rendered.
+    # run ends; a frame's landmarks and scores a row) holds 40 frames, the solve has started
+    # and frames are being rendered.
+    from tracking._blendshapes import NAMES
+
+    row = (478 * 2 + len(NAMES)) * 4
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         partial = list((home / "animate").glob(".track-*.partial")) if (home / "animate").exists() else []
-        if partial and partial[0].stat().st_size >= 60 * 478 * 2 * 4:
+        if partial and partial[0].stat().st_size >= 40 * row:
             break
         time.sleep(0.02)
     assert proc.poll() is None, "the run ended before it could be interrupted"

@@ -180,3 +180,62 @@ def test_the_csv_carries_the_gaze_of_real_footage(footage, physrig, tmp_path):
         assert np.abs(values[:, col[eye]]).max() > np.radians(5), eye
     looks = [c for c in col if c.startswith("EyeLook")]
     assert values[:, [col[c] for c in looks]].max() > 0.2
+
+
+def test_tracks_carry_the_network_scores_and_old_tracks_still_load(chain, tmp_path):
+    from dataclasses import replace
+
+    from tracking._blendshapes import NAMES
+
+    d, truth = chain
+    track = load_track(d / "track.npz")
+    assert track.scores.shape == (90, len(NAMES)) and np.isfinite(track.scores).all()
+    # The synthetic performance's strongest jawOpen frames read as more open than its neutral start.
+    jaw = truth["weights"][:, list(truth["names"]).index("jawOpen")]
+    scored = track.scores_for(["jawOpen", "tongueOut"])
+    assert np.isnan(scored[:, 1]).all()
+    if jaw.max() > 0.5:
+        assert scored[jaw > 0.5, 0].mean() > scored[:30, 0].mean() + 0.2
+    # A track file written before the scores (format 1) is read, without scores.
+    z = dict(np.load(d / "track.npz"))
+    z.pop("scores")
+    z["format_version"] = np.int64(1)
+    np.savez(tmp_path / "old.npz", **z)
+    old = load_track(tmp_path / "old.npz")
+    assert old.scores is None and old.scores_for(NAMES) is None
+    np.testing.assert_array_equal(old.landmarks, track.landmarks)
+    bad = replace(track, scores=track.scores[:, :10])
+    save_track(tmp_path / "bad.npz", bad)
+    with pytest.raises(RigFormatError, match="its scores are"):
+        load_track(tmp_path / "bad.npz")
+
+
+def test_relative_scores_measure_from_the_neutral_frames():
+    from rig._solve import relative_scores
+
+    scores = np.array([[0.2, 0.0, np.nan], [0.2, 0.1, np.nan], [0.6, 1.0, np.nan], [1.0, 0.05, np.nan],
+                       [0.1, 0.5, np.nan]])
+    got = relative_scores(scores, np.array([0, 1]))  # rests 0.2 and 0.05
+    np.testing.assert_allclose(got[:, 0], [0.0, 0.0, 0.5, 1.0, 0.0])  # (s - 0.2) / 0.8, clipped at 0
+    np.testing.assert_allclose(got[:, 1], [0.0, 0.05 / 0.95, 1.0, 0.0, 0.45 / 0.95])
+    assert np.isnan(got[:, 2]).all()
+
+
+def test_the_network_prior_changes_the_solve_and_nu_0_is_the_landmarks_alone(chain, rig):
+    from dataclasses import replace
+
+    from rig import FitOptions
+
+    d, truth = chain
+    track = load_track(d / "track.npz")
+    f = float(truth["K"][0, 0])
+    without = solve_track(replace(track, scores=None), rig, focal=f, neutral=(0.0, 0.9))
+    off = solve_track(track, rig, focal=f, neutral=(0.0, 0.9), options=FitOptions(learned=0.0))
+    on = solve_track(track, rig, focal=f, neutral=(0.0, 0.9))
+    np.testing.assert_array_equal(off.weights, without.weights)
+    assert np.abs(on.weights - without.weights).max() > 0.05
+    # On physrig's own render the network's reading, inverted through the rig's measured
+    # response, keeps the weights as close to the truth as the landmarks alone (within 0.01).
+    obs = observable_shapes(rig)
+    err = lambda p: float(np.abs(p.weights - truth["weights"])[:, obs].mean())  # noqa: E731
+    assert err(on) <= err(without) + 0.01

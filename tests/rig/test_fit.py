@@ -117,3 +117,46 @@ def test_pose_only_fits_the_pose_and_holds_the_weights(synthetic):
         assert rotation_error_deg(r.R, M[:3, :3]) <= 0.05
         assert np.linalg.norm(r.t - M[:3, 3]) <= 1e-3
         assert r.residual <= 0.05
+
+
+def test_the_network_prior_pulls_each_weight_towards_its_score(synthetic):
+    """The learned prior ν|a - s|² next to λ|a|²: a shape the landmarks cannot see
+    (tongueOut, inside the mouth: its column of the fit is zero) settles exactly at
+    ν s / (λ + ν) on a first frame; shapes without a score are fitted as without the prior;
+    with ν = 0 the scores change nothing."""
+    rig, truth, _ = synthetic
+    k = rig.names.index("tongueOut")
+    fitter = SubspaceFitter(rig, truth["K"])
+    assert np.abs(fitter.basis[:, :, k]).max() < 1e-9
+    l = truth["landmarks"][20]
+    scores = np.full(fitter.n_weights, np.nan)
+    scores[k] = 0.55
+    alone = SubspaceFitter(rig, truth["K"]).fit(l)
+    pulled = SubspaceFitter(rig, truth["K"], FitOptions(learned=0.1, l2=0.01)).fit(l, scores=scores)
+    assert pulled.weights[k] == pytest.approx(0.1 * 0.55 / (0.01 + 0.1), abs=1e-9)
+    others = np.arange(fitter.n_weights) != k
+    np.testing.assert_allclose(pulled.weights[others], alone.weights[others], atol=1e-9)
+    off = SubspaceFitter(rig, truth["K"], FitOptions(learned=0.0)).fit(l, scores=np.full(fitter.n_weights, 0.9))
+    np.testing.assert_array_equal(off.weights, alone.weights)
+
+
+def test_score_targets_rescale_by_the_measured_response():
+    """A score measured from the performer's neutral is scaled by how far the shape's
+    reading could rise (1 less its reading of the rig's neutral) over how far it does rise
+    at weight 1, at most 1; a shape the network barely reads, or one not measured, keeps
+    its score; NaN stays NaN."""
+    from rig import LandmarkEmbedding
+
+    L = 3
+    response = np.array([[0.1, 0.02, 0.0, np.nan],   # the rig's neutral
+                         [0.9, 0.04, 0.5, np.nan]])  # each shape alone at weight 1
+    emb = LandmarkEmbedding(np.zeros(L, np.int64), np.full((L, 3), 1 / 3), np.ones(L, bool), score_response=response)
+    got = emb.score_targets(np.array([0.5, 0.3, 0.9, 0.7]))
+    assert got[0] == pytest.approx(0.5 * 0.9 / 0.8)
+    assert got[1] == 0.3  # a rise of 0.02: not read, the score kept
+    assert got[2] == 1.0  # 0.9 * 1 / 0.5, at most 1
+    assert got[3] == 0.7  # no response measured (tongueOut): the score kept
+    assert emb.score_targets(np.array([0.0, np.nan, 0.2, np.nan]))[[0, 2]] == pytest.approx([0.0, 0.4])
+    assert np.isnan(emb.score_targets(np.full(4, np.nan))).all()
+    with pytest.raises(ValueError, match="score response is damaged"):
+        LandmarkEmbedding(np.zeros(L, np.int64), np.full((L, 3), 1 / 3), np.ones(L, bool), score_response=response[:1])

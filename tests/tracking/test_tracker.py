@@ -93,3 +93,31 @@ def test_default_head_render_is_tracked(options, tmp_path, physrig):
     track = track_video(video, options)
     assert len(track) == 90
     assert track.present.mean() >= 0.99
+
+
+def test_blendshape_scores_name_what_physrig_renders(options, default_rig):
+    """Each tracked frame carries the blendshape network's scores, and they say what the
+    default head does in physrig's own renders: its jawOpen reads as jawOpen, its
+    eyeBlinkLeft as the same side's blink (both tools name the subject's sides), its
+    neutral as neither, with the eyes open."""
+    from render import FaceRenderer, RenderOptions
+    from tracking._blendshapes import NAMES
+
+    rig = default_rig
+    frames = {}
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names), RenderOptions(640, 480)) as fr:
+        for shape in (None, "jawOpen", "eyeBlinkLeft"):
+            w = np.zeros(len(rig.names))
+            if shape is not None:
+                w[rig.names.index(shape)] = 1.0
+            frames[shape] = fr.render(rig.evaluate(w), np.eye(4)).color
+    scores = {}
+    for shape, frame in frames.items():
+        result = run(options, [frame] * 3)[-1]
+        assert result.scores.shape == (len(NAMES),) and ((result.scores >= 0) & (result.scores <= 1)).all()
+        scores[shape] = dict(zip(NAMES, result.scores))
+    assert scores[None]["jawOpen"] < 0.1 and scores["jawOpen"]["jawOpen"] > 0.5
+    # The neutral's eyes read open: no blink, no squint (issue 17's bounds, 0.15 and 0.2).
+    assert max(scores[None]["eyeBlinkLeft"], scores[None]["eyeBlinkRight"]) <= 0.15
+    assert max(scores[None]["eyeSquintLeft"], scores[None]["eyeSquintRight"]) <= 0.2
+    assert scores["eyeBlinkLeft"]["eyeBlinkLeft"] > scores["eyeBlinkLeft"]["eyeBlinkRight"] + 0.2
