@@ -22,6 +22,15 @@ DECIMETRE = 0.1
 #: cut falls below the jaw line, leaving one boundary loop at the neck.
 NECK_CUT_DM = 5.8
 
+#: The eyes at rest are opened by this much of eyeWide: the face units' own neutral has the
+#: upper lids over the top of the irises, which MediaPipe reads as a squint. eyeBlink
+#: still closes the lids where it did.
+OPEN_EYES = 0.5
+#: Shapes made stronger than the face units: at their own size MediaPipe's blendshape
+#: network hardly reads the brow raises and the upper lip's raise as what they are named.
+SHAPE_GAINS = {"browInnerUp": 1.5, "browOuterUpLeft": 2.0, "browOuterUpRight": 2.0, "mouthUpperUpLeft": 2.0,
+               "mouthUpperUpRight": 2.0}
+
 #: Rig part -> MakeHuman groups that make it (skin is cut at the neck, the rest kept whole).
 PART_GROUPS = {
     "skin": ("body",),
@@ -118,4 +127,19 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
     deltas = np.stack([
         parse_target(targets[n], len(obj.V), f"{n}.target")[order] * DECIMETRE for n in names
     ])
+    V, deltas = tune_shapes(V, deltas, names)
     return Rig(V, deltas, names, F, face_part, list(PART_GROUPS))
+
+
+def tune_shapes(V: np.ndarray, deltas: np.ndarray, names) -> tuple[np.ndarray, np.ndarray]:
+    """The neutral and the shapes as the default head has them: its eyes opened by
+    :data:`OPEN_EYES` of eyeWide (each blink made to close from there to where it closed
+    before) and the :data:`SHAPE_GAINS` applied."""
+    V, deltas = V.copy(), deltas.copy()
+    for side in ("Left", "Right"):
+        wide = deltas[names.index(f"eyeWide{side}")]
+        V += OPEN_EYES * wide
+        deltas[names.index(f"eyeBlink{side}")] -= OPEN_EYES * wide
+    for name, gain in SHAPE_GAINS.items():
+        deltas[names.index(name)] *= gain
+    return V, deltas

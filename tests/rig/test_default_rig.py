@@ -88,3 +88,26 @@ def test_eye_look_turns_the_front_of_the_eyeball(default_rig, name, axis, sign):
     front = ids[np.argmax(P0[:, 2])]  # the pupil's centre
     d = default_rig.deltas[default_rig.index(name)][front]
     assert sign * d[axis] > 1e-3
+
+
+def test_tuned_shapes_open_the_eyes_and_keep_the_blinks_closing_where_they_did():
+    """The default head's tuning, on made-up shapes: the neutral gains half of each
+    eyeWide, each eyeBlink ends where the face units' blink ended, the gains scale their
+    shapes, and nothing else changes."""
+    from rig._makehuman import OPEN_EYES, SHAPE_GAINS, tune_shapes
+    from rig._rig import arkit_names
+
+    names = arkit_names()
+    rng = np.random.default_rng(0)
+    V, D = rng.normal(size=(40, 3)), rng.normal(size=(len(names), 40, 3))
+    V2, D2 = tune_shapes(V, D, names)
+    i = names.index
+    np.testing.assert_allclose(V2, V + OPEN_EYES * (D[i("eyeWideLeft")] + D[i("eyeWideRight")]))
+    for side in ("Left", "Right"):
+        other = D[i("eyeWideRight" if side == "Left" else "eyeWideLeft")]
+        # Closed from the new neutral = closed from the old one (the other eye's opening aside).
+        np.testing.assert_allclose(V2 + D2[i(f"eyeBlink{side}")], V + D[i(f"eyeBlink{side}")] + OPEN_EYES * other)
+    for name, gain in SHAPE_GAINS.items():
+        np.testing.assert_allclose(D2[i(name)], gain * D[i(name)])
+    untouched = [k for k, n in enumerate(names) if n not in SHAPE_GAINS and not n.startswith("eyeBlink")]
+    np.testing.assert_array_equal(D2[untouched], D[untouched])

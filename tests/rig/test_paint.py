@@ -42,14 +42,14 @@ def test_lips_and_brows_are_where_a_face_has_them(embedded):
 def test_paint_is_left_right_symmetric_on_a_symmetric_head(embedded):
     # The default head and MediaPipe's outlines are mirror-symmetric: the paint on either
     # side of the midline (the sum over vertices of how far each is from skin colour) agrees
-    # within 10% on the lips. The brows' within 25%: their landmarks are where the tracker
-    # puts brows on renders of a browless head, a millimetre apart between the sides, and
-    # the brow band is only 5 mm tall.
+    # within 10% on the lips. The brows' within 30%: their landmarks are where the tracker
+    # puts brows on renders of a browless head, up to 2 mm apart between the sides (lit
+    # from one side), and the brow band is only 5 mm tall.
     V = embedded.neutral
     paint = face_paint(embedded)
     amount = 1.0 - paint.mean(axis=1)
     mouth = V[:, 1] < V[np.argmax(V[:, 2]), 1]  # below the nose tip
-    for region, tolerance in ((mouth, 0.10), (~mouth, 0.25)):
+    for region, tolerance in ((mouth, 0.10), (~mouth, 0.30)):
         left, right = amount[region & (V[:, 0] > 0.001)].sum(), amount[region & (V[:, 0] < -0.001)].sum()
         assert left > 1.0 and abs(left - right) < tolerance * max(left, right)
 
