@@ -191,7 +191,8 @@ def targets(source, names):
 
 
 def canonical_case(source):
-    """MediaPipe's canonical face with the command's automatic correspondences."""
+    """MediaPipe's canonical face with the command's automatic correspondences (and the
+    tracker's landmarks on it, which close its blinks as the command closes them)."""
     from physrig.paths import face_model_dir
     from pipeline._clone import auto_correspondences
     from rig import Rig
@@ -199,8 +200,8 @@ def canonical_case(source):
 
     V, F = canonical_face(face_model_dir())
     target = Rig(V * 0.01, np.zeros((0, len(V), 3)), [], F)
-    src, tgt, _ = auto_correspondences(source, target)
-    return target, src, tgt, None, None
+    src, tgt, _, landmarks = auto_correspondences(source, target)
+    return target, src, tgt, None, None, landmarks
 
 
 def multipart_figures(source, result) -> str:
@@ -259,13 +260,14 @@ def main() -> None:
     print(f"{os.cpu_count()} cores; source {source.n_vertices} vertices, {len(source.names)} shapes; median of "
           f"{args.repeats}; the source's own largest step beside a still vertex {1000 * own_step:.2f} mm "
           f"({source.names[own_shape]})")
-    for case, (target, Q_src, Q_tgt, truth, rows) in cases.items():
+    for case, (target, Q_src, Q_tgt, truth, rows, *tracked) in cases.items():
+        landmarks = tracked[0] if tracked else None
         print(f"{case}: {target.n_vertices} vertices, {len(target.faces)} triangles, parts {target.part_names}")
         for label, options in methods.items():
             times = []
             for _ in range(args.repeats):
                 t0 = time.perf_counter()
-                result = clone_rig(source, target, Q_src, Q_tgt, options)
+                result = clone_rig(source, target, Q_src, Q_tgt, options, landmarks)
                 times.append(time.perf_counter() - t0)
             d = result.rig.deltas
             f, fa = flips(target.neutral, result.rig.faces, d)

@@ -73,13 +73,13 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
     # a cached clone is the clone itself.
     # Its triangles too: a fused mouth comes back cut open.
     key = cache_key("clone", __version__, digest, asdict(options), "with its embedding", "parts by role",
-                    "and its triangles")
+                    "and its triangles", "lids that meet")
     hit = cache.load("clone", key)
     if hit is not None and _whole(hit, target.n_vertices):
         return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]], faces=hit["faces"],
                        face_part=hit["face_part"], embedding=LandmarkEmbedding.from_arrays(hit))
-    src, tgt, _ = auto_correspondences(source, target)
-    rig = clone_rig(source, target, src, tgt, options).rig
+    src, tgt, _, landmarks = auto_correspondences(source, target)
+    rig = clone_rig(source, target, src, tgt, options, landmarks).rig
     cache.save("clone", key, deltas=rig.deltas, names=np.asarray(rig.names), faces=rig.faces, face_part=rig.face_part,
                **(rig.embedding.arrays() if rig.embedding is not None else {}))
     return rig

@@ -182,6 +182,9 @@ def auto_correspondences(source, target, max_spread: float = 0.004):
     source_points, target_points : ndarray, float64, (m, 3)
     ids : ndarray, int64, (m,)
         The landmarks used.
+    landmarks : rig.LandmarkEmbedding
+        The tracker's landmarks on the target (its surface points; what the blinks are
+        closed by, :func:`rig.close_lids`).
     """
     from pipeline._embed import build_embedding
     from pipeline import ensure_embedding
@@ -193,7 +196,7 @@ def auto_correspondences(source, target, max_spread: float = 0.004):
     ids = ids[good]
     src = source.embedding.points(source.neutral, source.faces)[ids]
     tgt = embedding.points(target.neutral, target.faces)[ids]
-    return src, tgt, ids
+    return src, tgt, ids, embedding
 
 
 def check_alignment(result, path: Path) -> None:
@@ -237,10 +240,11 @@ def run_clone(config: CloneConfig, say=lambda line: None):
     say(f"{config.target}: {target.n_vertices} vertices in {len(target.part_names)} part(s) ({parts})")
     if config.correspondences is not None:
         src, tgt = read_correspondences(config.correspondences, source, target, config.scale, config.up, config.forward)
+        landmarks = None
     else:
         say("correspondences: tracking the face on renders of the target")
         try:
-            src, tgt, _ = auto_correspondences(source, target)
+            src, tgt, _, landmarks = auto_correspondences(source, target)
         except NoFaceError as exc:
             raise NoFaceError(
                 f"{exc}. If {config.target} is a face, check its axes (--up, --forward) and units (--scale), "
@@ -252,7 +256,7 @@ def run_clone(config: CloneConfig, say=lambda line: None):
                 "(--correspondences)"
             )
     say(f"cloning {len(source.names)} shapes by {config.method} from {len(src)} correspondences")
-    result = clone_rig(source, target, src, tgt, options)
+    result = clone_rig(source, target, src, tgt, options, landmarks)
     check_alignment(result, config.target)
     save_rig(config.output, result.rig)
     if config.preview is not None:

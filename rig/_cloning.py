@@ -34,6 +34,7 @@ from physrig import UsageError
 from rig._closest import closest_points
 from rig._correspondence import SurfaceMap, part_groups, surface_map
 from rig._falloff import fade_uncovered
+from rig._lids import close_lids
 from rig._lips import lip_sides, split_lips
 from rig._mouth import mouth_curtain
 from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
@@ -221,7 +222,7 @@ def carry_embedding(embedding: LandmarkEmbedding, source: Rig, warp, target_V: n
 
 
 def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points: np.ndarray,
-              options: CloneOptions = CloneOptions()) -> CloneResult:
+              options: CloneOptions = CloneOptions(), landmarks: LandmarkEmbedding | None = None) -> CloneResult:
     """Give ``target`` (a rig or a bare mesh as a rig with no shapes) ``source``'s blendshapes.
 
     Parameters
@@ -232,6 +233,9 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
         The character's neutral (same conventions); its own blendshapes, if any, are replaced.
     source_points, target_points : ndarray, float64, (m, 3)
         Corresponding points on the two neutrals, metres, ``m >= 4``.
+    landmarks : LandmarkEmbedding, optional
+        The tracker's landmarks on the target's neutral, where it was tracked: each
+        eyeBlink is scaled to close its lids by them (:func:`rig._lids.close_lids`).
 
     Raises
     ------
@@ -269,6 +273,7 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     # Only the surface parts fade; the rigid and following parts' rows are set on their own.
     deltas = fade_uncovered(T, TF, deltas, smap.covered | ~_on_roles(target, plan, SURFACE_ROLES), options.fade)
     deltas = follow_skin(target, plan, deltas)
+    deltas = close_lids(deltas, source.names, T, TF, landmarks)
     seconds["transfer"] = time.perf_counter() - clock
 
     residual = float("nan")

@@ -381,3 +381,28 @@ def test_each_lip_takes_its_own_motion_though_the_warp_is_off(source):
     assert _torn(off.rig, "jawOpen", source.names) > 20
     assert _torn(on.rig, "jawOpen", source.names) == 0
     assert _torn(source, "jawOpen", source.names) == 0
+
+
+def test_a_blink_that_would_pass_through_is_scaled_to_close_the_lids_exactly():
+    """Lid middles 10 mm apart: a blink that brings the upper one 12 mm down is scaled by
+    10/12 (it then closes exactly); one that brings it 8 mm down is left as it is; without
+    the tracker's landmarks nothing changes."""
+    from rig import LandmarkEmbedding, arkit_names
+    from rig._lids import close_lids
+
+    n = 478
+    V = np.zeros((n, 3))
+    V[159] = (0.03, 0.01, 0.0)  # an upper lid's middle, 10 mm above its lower one (145)
+    V[145] = (0.03, 0.0, 0.0)
+    F = np.repeat(np.arange(n)[:, None], 3, axis=1)  # a point triangle per landmark
+    landmarks = LandmarkEmbedding(np.arange(n), np.tile([1.0, 0.0, 0.0], (n, 1)), np.ones(n, bool))
+    names = arkit_names()
+    deltas = np.zeros((len(names), n, 3))
+    left, right = names.index("eyeBlinkLeft"), names.index("eyeBlinkRight")
+    deltas[left, 159] = (0.0, -0.012, 0.0)
+    deltas[right, 159] = (0.0, -0.008, 0.0)
+    out = close_lids(deltas, names, V, F, landmarks)
+    np.testing.assert_allclose(out[left], deltas[left] * 10 / 12)
+    np.testing.assert_allclose((V + out[left])[159], V[145], atol=1e-12)
+    np.testing.assert_array_equal(out[right], deltas[right])
+    np.testing.assert_array_equal(close_lids(deltas, names, V, F, None), deltas)
