@@ -385,6 +385,7 @@ class AnimateRun:
                 "residual_px_median": float(np.nanmedian(residual)) if present.any() else None,
                 "residual_px_max": float(np.nanmax(residual)) if present.any() else None,
                 "calibration_frames": [int(k) for k in self.solver.calibration_frames],
+                "network_prior": float(self.solver.options.learned),  # ν of the learned prior (0: off)
             },
             "no_face_frames": _ranges([int(k) for k in np.flatnonzero(~present)]),
             "physics": {"on": c.physics, "repaired_tetrahedra": self.physics.repaired,

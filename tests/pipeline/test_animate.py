@@ -79,6 +79,9 @@ def test_animate_recovers_the_weights(clip, animated, default_rig):
     obs = observable_shapes(ensure_embedding(default_rig))
     assert np.abs(W[:, obs] - truth["weights"][:, obs]).mean() <= 0.05
     assert report["fit"]["residual_px_median"] < 3.0
+    from rig import FitOptions
+
+    assert report["fit"]["network_prior"] == FitOptions().learned > 0  # the learned prior on, at its default
     assert report["no_face_frames"] == []
 
 

@@ -160,3 +160,9 @@ def test_score_targets_rescale_by_the_measured_response():
     assert np.isnan(emb.score_targets(np.full(4, np.nan))).all()
     with pytest.raises(ValueError, match="score response is damaged"):
         LandmarkEmbedding(np.zeros(L, np.int64), np.full((L, 3), 1 / 3), np.ones(L, bool), score_response=response[:1])
+
+
+def test_the_command_line_names_the_fits_default_pull():
+    from pipeline._parser import _NETWORK_PRIOR_HELP
+
+    assert f"default {FitOptions().learned:g})" in _NETWORK_PRIOR_HELP
