@@ -18,7 +18,7 @@ import numpy as np
 from physrig import NoFaceError, RigFormatError
 from physrig.axes import CV_TO_GL
 from pipeline._stages import Stage
-from tracking import SCORE_NAMES
+from tracking import SCORE_NAMES, scores_for
 
 
 @dataclass
@@ -160,8 +160,6 @@ class Solve:
 
     def __init__(self, solver, cached: dict | None, landmarks: int, video: Path):
         self.solver, self.cached, self.L, self.video = solver, cached, landmarks, video
-        # Where each of the rig's shapes is among the network's scores (-1: not scored).
-        self._score_index = np.array([SCORE_NAMES.index(n) if n in SCORE_NAMES else -1 for n in solver.rig.names])
         self.rows: dict[int, tuple] = {}
         self._held: dict[int, Frame] = {}
 
@@ -177,9 +175,7 @@ class Solve:
             return
         self._held[item.index] = item
         L = item.landmarks if item.landmarks is not None else np.full((self.L, 2), np.nan)
-        scores = None
-        if item.scores is not None:
-            scores = np.where(self._score_index >= 0, item.scores[self._score_index], np.nan)
+        scores = None if item.scores is None else scores_for(self.solver.rig.names, item.scores)
         for index, fit in self.solver.push(item.index, item.time, L, scores):
             yield self._finish(self._held.pop(index), fit)
 
