@@ -7,6 +7,11 @@ covered vertices' motion is carried into the uncovered region by a harmonic exte
 (each uncovered vertex the mean of its neighbours, the covered ones fixed) and multiplied
 by a weight that falls from 1 at the covered region's edge to 0 at ``radius`` along the
 surface, with zero slope at both ends (Perlin's smootherstep), so no edge steps.
+
+The same fade softens where a shape's own motion ends (:func:`soften_supports`): a face
+unit that moves a patch and leaves its neighbours exactly still makes a ridge there (the
+brow raise's across the forehead), so each shape's still vertices near its support take
+the faded extension of the support's edge motion.
 """
 
 from __future__ import annotations
@@ -27,9 +32,9 @@ def _edges(F: np.ndarray) -> np.ndarray:
     return np.unique(np.sort(e, axis=1), axis=0)
 
 
-def surface_distance(V: np.ndarray, F: np.ndarray, sources: np.ndarray) -> np.ndarray:
+def surface_distance(V: np.ndarray, F: np.ndarray, sources: np.ndarray, limit: float = np.inf) -> np.ndarray:
     """Shortest path along the mesh's edges (metres) from the nearest of ``sources``
-    (vertex indices); ``inf`` where no path reaches."""
+    (vertex indices); ``inf`` where no path reaches, or none shorter than ``limit``."""
     from scipy.sparse import csgraph
 
     n = len(V)
@@ -39,7 +44,7 @@ def surface_distance(V: np.ndarray, F: np.ndarray, sources: np.ndarray) -> np.nd
     length = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
     # A zero-length edge would vanish from the sparse graph; the smallest positive float keeps it.
     G = sp.csr_matrix((np.maximum(length, 1e-300), (e[:, 0], e[:, 1])), shape=(n, n))
-    return csgraph.dijkstra(G, directed=False, indices=np.asarray(sources), min_only=True)
+    return csgraph.dijkstra(G, directed=False, indices=np.asarray(sources), min_only=True, limit=limit)
 
 
 def fade_uncovered(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, covered: np.ndarray,
@@ -56,7 +61,7 @@ def fade_uncovered(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, covered: np
     covered = np.asarray(covered, dtype=bool)
     if covered.all() or not covered.any() or radius <= 0 or len(out) == 0:
         return out
-    distance = surface_distance(V, F, np.flatnonzero(covered))
+    distance = surface_distance(V, F, np.flatnonzero(covered), radius)
     region = np.flatnonzero(~covered & (distance < radius))
     out[:, ~covered] = 0.0
     if len(region) == 0:
@@ -76,4 +81,24 @@ def fade_uncovered(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, covered: np
     x = splu(L).solve(np.asarray(rhs))
     weight = smootherstep(1.0 - distance[region] / radius)
     out[:, region] = (x.reshape(len(region), K, 3) * weight[:, None, None]).transpose(1, 0, 2)
+    return out
+
+
+def soften_supports(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, radius: float,
+                    fixed: np.ndarray | None = None) -> np.ndarray:
+    """``deltas`` (K, n, 3) with each shape's still vertices within ``radius`` (metres, along
+    the surface of ``F``) of its moving ones given the faded harmonic extension of their
+    motion (:func:`fade_uncovered`, per shape), so that no edge of ``F`` joins a still vertex
+    to a moving one. Moving rows, ``fixed`` rows (n,) and vertices on no triangle of ``F``
+    are returned unchanged.
+    """
+    out = np.array(deltas, dtype=np.float64, copy=True)
+    keep = np.ones(len(V), dtype=bool)
+    keep[np.unique(F)] = False
+    if fixed is not None:
+        keep |= np.asarray(fixed, dtype=bool)
+    for k in range(len(out)):
+        moving = np.linalg.norm(out[k], axis=1) > 0
+        if moving[~keep].any():
+            out[k:k + 1] = fade_uncovered(V, F, out[k:k + 1], moving | keep, radius)
     return out

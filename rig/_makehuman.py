@@ -14,6 +14,7 @@ from typing import Mapping
 import numpy as np
 
 from physrig import RigFormatError
+from rig._falloff import soften_supports
 from rig._obj import parse_obj
 from rig._rig import Rig, arkit_names
 
@@ -30,6 +31,10 @@ OPEN_EYES = 0.5
 #: network hardly reads the brow raises and the upper lip's raise as what they are named.
 SHAPE_GAINS = {"browInnerUp": 1.5, "browOuterUpLeft": 2.0, "browOuterUpRight": 2.0, "mouthUpperUpLeft": 2.0,
                "mouthUpperUpRight": 2.0}
+#: Metres along the skin over which each face unit's motion fades into the vertices it
+#: leaves still: the units stop dead at their supports' edges, a ridge where the brow
+#: raise ends and steps of up to 3 mm beside still vertices.
+SUPPORT_FADE = 0.03
 
 #: Rig part -> MakeHuman groups that make it (skin is cut at the neck, the rest kept whole).
 PART_GROUPS = {
@@ -128,6 +133,7 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
         parse_target(targets[n], len(obj.V), f"{n}.target")[order] * DECIMETRE for n in names
     ])
     V, deltas = tune_shapes(V, deltas, names)
+    deltas = soften_supports(V, F[face_part == 0], deltas, SUPPORT_FADE)
     return Rig(V, deltas, names, F, face_part, list(PART_GROUPS))
 
 

@@ -259,6 +259,34 @@ def test_fade_is_harmonic_and_reaches_zero_at_its_radius():
     assert smootherstep(np.array([0.0, 0.5, 1.0])).tolist() == [0.0, 0.5, 1.0]
 
 
+def test_soften_supports_fades_each_shape_into_its_own_still_vertices():
+    """On the strip, a shape moving its first column by 1 gets exactly the smootherstep of
+    the distance beyond it (the harmonic extension of a constant), one moving the last column
+    the same from the other end, and one that moves nothing stays still: each shape softens
+    only where its own motion stops. Moving rows and fixed rows are left as they were."""
+    from rig._falloff import smootherstep, soften_supports
+
+    cols, rows = 12, 3
+    x, y = np.meshgrid(np.arange(cols, dtype=float), np.arange(rows, dtype=float))
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(rows, cols)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    first, last = V[:, 0] == 0, V[:, 0] == cols - 1
+    deltas = np.zeros((3, len(V), 3))
+    deltas[0, first] = [0.0, 0.0, 1.0]
+    deltas[2, last] = [1.0, 0.0, 0.0]
+    out = soften_supports(V, F, deltas, radius=8.0)
+    np.testing.assert_allclose(out[0, :, 2], smootherstep(1 - V[:, 0] / 8.0), atol=1e-12)
+    np.testing.assert_array_equal(out[1], 0.0)
+    np.testing.assert_allclose(out[2, :, 0], smootherstep(1 - (cols - 1 - V[:, 0]) / 8.0), atol=1e-12)
+    np.testing.assert_array_equal(out[0, first], deltas[0, first])
+    fixed = (V[:, 0] == 3) & (V[:, 1] == 1)
+    held = soften_supports(V, F, deltas, radius=8.0, fixed=fixed)
+    assert (held[:, fixed] == 0).all() and (held[0, V[:, 0] == 2, 2] > 0).all()
+    np.testing.assert_array_equal(held[0, first], deltas[0, first])
+
+
 @pytest.fixture(scope="module")
 def multipart(source):
     from tests.characters import multipart_head, smooth_deformation

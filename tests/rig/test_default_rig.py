@@ -90,6 +90,19 @@ def test_eye_look_turns_the_front_of_the_eyeball(default_rig, name, axis, sign):
     assert sign * d[axis] > 1e-3
 
 
+def test_no_shape_stops_dead_beside_a_still_vertex(default_rig):
+    """Each shape's motion fades into the skin it leaves still: no edge joins a vertex at
+    rest to one moving more than 1 mm (the face units alone have 3.1 mm at the brow raise's
+    edge, a ridge across the forehead)."""
+    r = default_rig
+    F = r.faces[r.face_part == r.part_names.index("skin")]
+    e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    n = np.linalg.norm(r.deltas, axis=2)
+    still = n == 0
+    step = np.where(still[:, e[:, 0]] ^ still[:, e[:, 1]], np.maximum(n[:, e[:, 0]], n[:, e[:, 1]]), 0.0).max(axis=1)
+    assert step.max() <= 1e-3, f"{r.names[int(step.argmax())]}: {1000 * step.max():.2f} mm"
+
+
 def test_tuned_shapes_open_the_eyes_and_keep_the_blinks_closing_where_they_did():
     """The default head's tuning, on made-up shapes: the neutral gains half of each
     eyeWide, each eyeBlink ends where the face units' blink ended, the gains scale their
