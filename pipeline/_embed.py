@@ -64,7 +64,6 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
     from physrig.paths import face_model_dir
     from render import FaceRenderer, RenderOptions
     from rig import LandmarkEmbedding
-    from rig import closest_points
     from tracking import FaceDetector, LandmarkModel
     from tracking import BlendshapeModel
 
@@ -107,7 +106,7 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
             combined = np.nanmedian(stack, axis=0)
             spread = np.nanmedian(np.linalg.norm(stack - combined, axis=2), axis=0)
         missing = ~np.isfinite(combined).all(axis=1)
-        tri, bary = closest_points(rig.neutral, rig.faces, np.where(missing[:, None], 0.0, combined))
+        tri, bary = _snap(rig, np.where(missing[:, None], 0.0, combined))
         mask = ~missing
         contour = np.zeros(len(mask), dtype=bool)
         contour[face_oval()] = True
@@ -115,6 +114,29 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
         if responses:
             embedding = _measure_responses(embedding, rig, renderer, track, network)
     return embedding, EmbeddingReport(len(estimates), spread)
+
+
+#: The tracker's face-mesh landmarks come first; the irises' (their centres and rims) after.
+MESH_LANDMARKS = 468
+
+
+def _snap(rig, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The closest surface point (triangle, barycentrics) to each landmark estimate: the
+    face mesh's on the skin part, the irises' on the eye parts where the rig has them. Left
+    free, an upper lid's landmarks snap to the eyeball they sit in front of, where eyeBlink
+    does not move them."""
+    from rig import closest_points, part_role
+
+    eyes = [k for k, name in enumerate(rig.part_names) if part_role(name) == "eye"]
+    groups = ((np.arange(min(MESH_LANDMARKS, len(points))), [rig.part_names.index(rig.skin_part)]),
+              (np.arange(MESH_LANDMARKS, len(points)), eyes or list(range(len(rig.part_names)))))
+    tri, bary = np.zeros(len(points), dtype=np.int64), np.zeros((len(points), 3))
+    for ids, parts in groups:
+        if len(ids):
+            faces = np.flatnonzero(np.isin(rig.face_part, parts))
+            t, bary[ids] = closest_points(rig.neutral, rig.faces[faces], points[ids])
+            tri[ids] = faces[t]
+    return tri, bary
 
 
 def _lift(renderer, pose: np.ndarray, surface: np.ndarray, tracked: np.ndarray) -> np.ndarray:
@@ -174,7 +196,7 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
 
 
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 3
+EMBEDDING_RECIPE = 4
 
 
 def cached_embedding(rig, directory: Path):

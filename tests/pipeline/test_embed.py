@@ -83,6 +83,14 @@ def test_embedding_puts_landmarks_where_they_belong(default_rig, embedded):
     assert np.linalg.norm(pts[1] - nose_tip) < 0.01  # landmark 1 is the nose tip
     part = np.asarray(default_rig.part_names)[default_rig.face_part[embedding.triangle]]
     assert part[468] == "eye_right" and part[473] == "eye_left"  # iris centres on the eyeballs
+    # The face mesh's landmarks lie on the skin, so that each blink moves its upper lid's
+    # landmarks down to the lower lid's (a lid landmark snapped to the eyeball stays put).
+    assert (part[:468] == "skin").all(), np.flatnonzero(part[:468] != "skin")
+    assert set(part[468:478]) == {"eye_left", "eye_right"}
+    for shape, upper, lower in (("eyeBlinkLeft", 386, 374), ("eyeBlinkRight", 159, 145)):
+        closed = embedding.points(default_rig.neutral + default_rig.deltas[default_rig.names.index(shape)],
+                                  default_rig.faces)
+        assert closed[upper, 1] - closed[lower, 1] < 0.25 * (pts[upper, 1] - pts[lower, 1])
     assert pts[152, 1] < pts[1, 1] - 0.05  # the chin below the nose
     assert embedding.contour.sum() == 36 and embedding.contour[[10, 152, 234, 454]].all()
 
