@@ -54,7 +54,11 @@ def test_canonical_face_gets_all_52_expressions(physrig, canonical, tmp_path):
     assert np.linalg.norm(jaw[13] - jaw[14]) - np.linalg.norm(V0[13] - V0[14]) >= 0.02
     blink = _shape(rig, eyeBlinkLeft=1, eyeBlinkRight=1)
     for upper, lower in ((159, 145), (386, 374)):
-        assert np.linalg.norm(blink[upper] - blink[lower]) <= 0.5 * np.linalg.norm(V0[upper] - V0[lower])
+        # The opening along the line between the lids at rest: closed to within a quarter,
+        # and not passed by more (the lid also travels back over the eyeball, which the
+        # straight distance would count as open).
+        axis = V0[upper] - V0[lower]
+        assert abs((blink[upper] - blink[lower]) @ axis) <= 0.25 * (axis @ axis), (upper, lower)
     smile = _shape(rig, mouthSmileLeft=1)
     assert smile[291, 1] - V0[291, 1] >= 0.005
     assert abs(smile[61, 1] - V0[61, 1]) <= 0.001
