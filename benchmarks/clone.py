@@ -21,8 +21,8 @@ For every target and method it prints: the median seconds of ``clone_rig`` (corr
 given); the shape flipping most triangles (by their share of the surface's area, so that
 meshes of other resolutions compare) against the source's own for it (the goal: no more than
 110%; where the right answer is known, against its own flips on the same mesh, since a finer
-mesh folds more small triangles in the same crease); the largest motion of a vertex joined to a still one (goal ≤ 1 mm;
-the default head's own shapes have 1.96 mm at the blink's lid edge); and, where the right
+mesh folds more small triangles in the same crease), and the shapes over the source's own count by more than 10%;
+the largest motion of a vertex joined to a still one (goal ≤ 1 mm), and beside one moving under 0.1 mm; and, where the right
 answer is known, the median cosine and norm ratio over the vertices moving more than a
 fifth of the shape's largest motion (the worst shape's). For ``multipart`` also the eyes'
 turn against the source's and the teeth's jawOpen; for every target (the default method)
@@ -69,11 +69,12 @@ def flips(V: np.ndarray, F: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray,
     return flipped.sum(axis=1), 1e6 * (flipped * area).sum(axis=1) / area.sum()
 
 
-def still_step(F: np.ndarray, deltas: np.ndarray) -> tuple[float, int]:
-    """The largest motion of a vertex joined by an edge to a still one, and its shape."""
+def still_step(F: np.ndarray, deltas: np.ndarray, still: float = 0.0) -> tuple[float, int]:
+    """The largest motion of a vertex joined by an edge to a still one (moving no more than
+    ``still`` metres), and its shape."""
     e = edges(F)
     n = np.linalg.norm(deltas, axis=2)
-    z = n == 0
+    z = n <= still
     m = np.where(z[:, e[:, 0]] ^ z[:, e[:, 1]], np.maximum(n[:, e[:, 0]], n[:, e[:, 1]]), 0.0)
     per_shape = m.max(axis=1)
     return float(per_shape.max()), int(per_shape.argmax())
@@ -274,16 +275,21 @@ def main() -> None:
             worst = int(np.argmax(fa - 1.1 * own_area))
             jaw = source.names.index("jawOpen")
             step, step_shape = still_step(result.rig.faces, d)
+            near, near_shape = still_step(result.rig.faces, d, 1e-4)
+            counted = np.flatnonzero(f > 1.1 * own_flips)
             line = (f"  {label:12s} {statistics.median(times):5.2f} s; flipped triangles (area ppm): worst "
                     f"{source.names[worst]} {f[worst]} ({fa[worst]:.0f}; source {own_flips[worst]}, {own_area[worst]:.0f}), "
                     f"jawOpen {f[jaw]} ({fa[jaw]:.0f}; source {own_flips[jaw]}, {own_area[jaw]:.0f}), "
                     f"{int((fa > 1.1 * own_area + 1e-9).sum())} shapes over 110% of the source's area;\n"
-                    f"               still-vertex step {1000 * step:.2f} mm ({source.names[step_shape]}); "
-                    f"uncovered {len(result.uncovered)}")
+                    f"               by count {len(counted)} shapes over 110% of the source's "
+                    f"({', '.join(f'{source.names[k]} {f[k]}/{own_flips[k]}' for k in counted) or 'none'});\n"
+                    f"               still-vertex step {1000 * step:.2f} mm ({source.names[step_shape]}), beside a vertex "
+                    f"moving < 0.1 mm {1000 * near:.2f} mm ({source.names[near_shape]}); uncovered {len(result.uncovered)}")
             if truth is not None:
                 tf, tfa = flips(target.neutral, result.rig.faces, truth)
                 over = fa > 1.1 * tfa + 1e-9
-                line += (f"\n               flips of the right answer itself on this mesh: jawOpen {tf[jaw]} ({tfa[jaw]:.0f}); "
+                line += (f"\n               flips of the right answer itself on this mesh: jawOpen {tf[jaw]} ({tfa[jaw]:.0f}), "
+                         f"{int((tf > 1.1 * own_flips).sum())} shapes over 110% of the source's count; "
                          f"{int(over.sum())} shapes flip more than 110% of its area"
                          + (f" (worst {source.names[int(np.argmax(fa - tfa))]} {fa.max() - tfa[int(np.argmax(fa - tfa))]:.0f} "
                             f"ppm over)" if over.any() else ""))

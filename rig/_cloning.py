@@ -20,7 +20,8 @@ frame, and a Poisson solve for the target's vertices.
 Around those steps, for characters as artists make them: each part's role and source part
 (``rig._parts``; eyes and teeth move rigidly, lashes with the skin), the lip line in the
 dense correspondence (``rig._lips``), motion faded out where the source does not reach
-(``rig._falloff``), and a fused mouth cut open (``rig._mouth``).
+(``rig._falloff``), a fused mouth cut open (``rig._mouth``), and folds the source does not
+make smoothed out (``rig._unfold``).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from rig._lids import close_lids
 from rig._lips import lip_sides, split_lips
 from rig._mouth import mouth_curtain
 from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
+from rig._unfold import unfold_clone
 from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig
 from rig._transfer import deformation_transfer, local_maps, motion_vector_transfer
@@ -77,6 +79,9 @@ class CloneOptions:
         Cut a fused mouth open along its lip line (``rig._mouth``), so ``jawOpen`` opens a hole.
     lip_line : bool
         Place each lip's vertices on the source's same lip only (``rig._lips``).
+    unfold : bool
+        Smooth out the triangles a shape turns over where the source's same shape does not
+        fold (``rig._unfold``).
     """
 
     method: str = "mvt"
@@ -88,6 +93,7 @@ class CloneOptions:
     fade: float = 0.03
     open_mouth: bool = True
     lip_line: bool = True
+    unfold: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in ("mvt", "dt"):
@@ -286,5 +292,11 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
         curtain = mouth_curtain(T, TF, target_skin, deltas[source.names.index("jawOpen")], embedding.points(T, TF))
         if len(curtain):
             TF, face_part, embedding = _cut(T, TF, face_part, embedding, curtain, target.part_names.index(target.skin_part))
+    if options.unfold:
+        clock = time.perf_counter()
+        surface = np.isin(face_part, [k for k, name in enumerate(target.part_names) if plan.role[k] in SURFACE_ROLES])
+        deltas = unfold_clone(T, TF[surface], deltas, source.neutral, source.faces, source.deltas,
+                              smap.triangle, smap.covered)
+        seconds["unfold"] = time.perf_counter() - clock
     rig = Rig(T, deltas, list(source.names), TF, face_part, list(target.part_names), embedding)
     return CloneResult(rig, smap, D, affine, residual, seconds, plan, curtain)

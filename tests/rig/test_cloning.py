@@ -74,7 +74,9 @@ def test_target_equal_to_source_gets_the_source_deltas(source, method):
 def test_affine_remeshed_target_gets_the_mapped_deltas(source):
     A, b = _affine()
     target, truth = _remeshed(source, A, b)
-    result = clone_rig(source, target, _points(source), _points(source) @ A.T + b)
+    # The mapped deltas themselves turn a few of the finer mesh's triangles over, which the
+    # unfolding smooths (tested below): here the transfer alone is checked.
+    result = clone_rig(source, target, _points(source), _points(source) @ A.T + b, CloneOptions(unfold=False))
     assert len(result.uncovered) == 0
     rel = _relative_rms(result, truth, _surface(target))
     assert rel.max() <= 0.02, (source.names[int(rel.argmax())], rel.max())
@@ -111,8 +113,59 @@ def test_the_papers_surface_frames_are_exact_for_a_similarity(source):
     A = s * np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
     b = np.array([0.0, 0.05, 0.0])
     target, truth = _remeshed(source, A, b)
-    result = clone_rig(source, target, _points(source), _points(source) @ A.T + b, CloneOptions(frames="surface"))
+    result = clone_rig(source, target, _points(source), _points(source) @ A.T + b,
+                       CloneOptions(frames="surface", unfold=False))
     assert _relative_rms(result, truth, _surface(target)).max() <= 1e-6
+
+
+def test_unfold_removes_a_fold_and_touches_only_its_neighbourhood():
+    """On a flat grid, one vertex pushed 1.5 edges sideways turns its triangles over:
+    unfolded, none is turned over, vertices more than a few rings away keep their motion
+    exactly, and a shape whose rows are all kept is returned as it was."""
+    from rig._unfold import turned_over, unfold
+
+    n = 12
+    x, y = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    deltas = np.zeros((2, len(V), 3))
+    deltas[:, idx[6, 6]] = [1.5, 0.0, 0.0]
+    deltas[:, :, 2] = 0.01 * V[:, 0]  # a gentle tilt everywhere, which must stay
+    assert turned_over(V, F, deltas[0]).sum() >= 2
+    keep = np.zeros((2, len(V)), dtype=bool)
+    keep[1] = True
+    out, left = unfold(V, F, deltas, keep)
+    assert left.tolist() == [0, 0] and not turned_over(V, F, out[0]).any()
+    far = np.abs(V[:, :2] - V[idx[6, 6], :2]).max(axis=1) > 6
+    np.testing.assert_array_equal(out[0, far], deltas[0, far])
+    np.testing.assert_array_equal(out[1], deltas[1])
+
+
+def test_unfolding_smooths_only_the_folds_the_source_does_not_make(source):
+    """On the finer affine target the mapped deltas turn triangles over in shapes whose
+    source turns none (the mouth corner in mouthSmileRight): unfolded, those shapes turn
+    none over and stay within 10% of the mapped deltas (relative RMS); shapes that fold on
+    the source too (the blinks' lids) change only where that turns fewer over, and by at
+    most 10%."""
+    from rig._unfold import turned_over
+
+    A, b = _affine()
+    target, truth = _remeshed(source, A, b)
+    P, Q = _points(source), _points(source) @ A.T + b
+    plain = clone_rig(source, target, P, Q, CloneOptions(unfold=False))
+    result = clone_rig(source, target, P, Q)
+    F = result.rig.faces[np.isin(result.rig.face_part, [0, 4])]  # skin and tongue
+    own = np.array([turned_over(source.neutral, source.faces, d).any() for d in source.deltas])
+    before = np.array([turned_over(target.neutral, F, d).sum() for d in plain.rig.deltas])
+    after = np.array([turned_over(target.neutral, F, d).sum() for d in result.rig.deltas])
+    assert before[~own].sum() >= 3 and after[~own].sum() == 0, (before[~own].sum(), after[~own].sum())
+    assert _relative_rms(result, truth, _surface(target)).max() <= 0.1
+    for k in np.flatnonzero(own):  # smoothed only where that helps, and by at most 10%
+        assert after[k] <= before[k]
+        change = result.rig.deltas[k] - plain.rig.deltas[k]
+        assert np.sqrt((change ** 2).sum() / (plain.rig.deltas[k] ** 2).sum()) <= 0.1
 
 
 def test_local_maps_are_the_affine_map():
@@ -225,8 +278,9 @@ def test_motion_fades_out_where_the_source_does_not_reach(source):
     V[skin] += 0.03 * bump[:, None] * N[skin]
     target = Rig(V, np.zeros((0, len(V), 3)), [], source.faces, source.face_part, source.part_names)
     P = _points(source)
-    still = clone_rig(source, target, P, P, CloneOptions(fade=0.0))
-    faded = clone_rig(source, target, P, P)
+    # Unfolding would smooth the crease at the chin too: the fade alone is checked here.
+    still = clone_rig(source, target, P, P, CloneOptions(fade=0.0, unfold=False))
+    faded = clone_rig(source, target, P, P, CloneOptions(unfold=False))
     covered = faded.surface_map.covered
     assert len(faded.uncovered) >= 10
     # Without the fade a vertex at rest sits beside one that moves centimetres.

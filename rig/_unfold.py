@@ -1,0 +1,115 @@
+"""Folds a clone makes that the source does not: smoothed out.
+
+Motion-vector transfer carries each source triangle's motion to the target vertices on it.
+Where a finer or differently shaped target packs several small triangles into a region
+where the motion turns sharply (the top of a raised brow, a mouth corner), some of them
+turn over at full weight: a fold, lit back to front in every render. Such a shape's motion
+is smoothed where it folds: the flipped triangles' corners and their neighbours take a
+step towards the mean motion of their neighbours, the neighbourhood growing by a ring
+every few rounds while a fold persists, until no triangle is turned over or the rounds
+run out. Everywhere else the motion is left exactly as transferred.
+
+Cloning (:func:`unfold_clone`) smooths every fold of a shape whose source folds nothing on
+its own mesh. A shape that folds on the source too (a closing lid, pressed lips) keeps the
+folds over and beside the source's own, and is smoothed elsewhere (a double chin that
+jawOpen creases) only where that turns fewer triangles over and changes the shape by no
+more than :data:`MOST_CHANGE`: smoothing a coarse mesh's closing lid stops the lids meeting.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+#: Rounds of smoothing per shape, the step towards the neighbours' mean each takes, and
+#: the rounds after which the smoothed neighbourhood grows by a ring.
+ROUNDS = 40
+STEP = 0.5
+GROW = 4
+#: The largest change (relative RMS) smoothing may make to a shape that folds on the source too.
+MOST_CHANGE = 0.1
+
+
+def _normals(X: np.ndarray, F: np.ndarray) -> np.ndarray:
+    return np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+
+
+def turned_over(V: np.ndarray, F: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Mask (m,) of the triangles of ``F`` whose normal turns by more than 90 degrees when
+    ``V`` moves by ``delta`` (at weight 1)."""
+    return (_normals(V + delta, F) * _normals(V, F)).sum(axis=1) < 0
+
+
+def near_source_folds(source_V: np.ndarray, source_F: np.ndarray, source_deltas: np.ndarray,
+                      triangle: np.ndarray) -> np.ndarray:
+    """Mask (K, n) of the target vertices lying (``triangle``: each one's source triangle)
+    on or beside a source triangle that the same shape turns over on the source itself: a
+    fold the source makes (a closing lid, lips pressed together) is the expression's own."""
+    out = np.zeros((len(source_deltas), len(triangle)), dtype=bool)
+    for k, delta in enumerate(source_deltas):
+        folded = turned_over(source_V, source_F, delta)
+        if folded.any():
+            touching = np.isin(source_F, np.unique(source_F[folded])).any(axis=1)
+            out[k] = touching[triangle]
+    return out
+
+
+def unfold(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, keep: np.ndarray | None = None,
+           rounds: int = ROUNDS) -> tuple[np.ndarray, np.ndarray]:
+    """``deltas`` (K, n, 3) with each shape smoothed where it turns triangles of ``F`` over
+    (see the module's text), and the triangles still turned over per shape (K,).
+
+    ``keep`` (K, n): per shape, vertices left as they are; a triangle turned over with a
+    corner among them is the expression's own fold and is left too (:func:`near_source_folds`).
+    Only vertices in the turned-over triangles' neighbourhoods change, through the edges of
+    ``F``; rows of vertices on no triangle of ``F`` are returned unchanged.
+    """
+    out = np.array(deltas, dtype=np.float64, copy=True)
+    left = np.zeros(len(out), dtype=np.int64)
+    if len(F) == 0:
+        return out, left
+    n = len(V)
+    e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    A = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+    degree = np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1.0)
+    for k in range(len(out)):
+        D = out[k]
+        kept = np.zeros(n, dtype=bool) if keep is None else keep[k]
+        own = kept[F].any(axis=1)
+
+        def folds():
+            return turned_over(V, F, D) & ~own
+
+        flipped = folds()
+        for r in range(rounds):
+            if not flipped.any():
+                break
+            region = np.zeros(n, dtype=bool)
+            region[F[flipped].ravel()] = True
+            for _ in range(1 + r // GROW):  # the neighbourhood widens while a fold persists
+                region |= (A @ region.astype(np.float64)) > 0
+            rows = np.flatnonzero(region & ~kept)
+            mean = (A[rows] @ D) / degree[rows, None]
+            D[rows] += STEP * (mean - D[rows])
+            flipped = folds()
+        left[k] = int(flipped.sum())
+    return out, left
+
+
+def unfold_clone(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, source_V: np.ndarray, source_F: np.ndarray,
+                 source_deltas: np.ndarray, triangle: np.ndarray, covered: np.ndarray) -> np.ndarray:
+    """A clone's ``deltas`` (K, n, 3) unfolded on the target's surface triangles ``F`` (see
+    the module's text); ``triangle`` (n,) is each target vertex's source triangle, valid
+    where ``covered``."""
+    own = np.array([turned_over(source_V, source_F, d).any() for d in source_deltas])
+    out, _ = unfold(V, F, deltas, np.repeat(own[:, None], len(V), axis=1))
+    if not own.any():
+        return out
+    near = near_source_folds(source_V, source_F, source_deltas, triangle) & np.asarray(covered, dtype=bool)
+    near[~own] = True
+    trial, _ = unfold(V, F, deltas, near)
+    for k in np.flatnonzero(own):
+        change = np.sqrt(np.sum((trial[k] - deltas[k]) ** 2) / max(float(np.sum(deltas[k] ** 2)), 1e-30))
+        if turned_over(V, F, trial[k]).sum() < turned_over(V, F, deltas[k]).sum() and change <= MOST_CHANGE:
+            out[k] = trial[k]
+    return out
