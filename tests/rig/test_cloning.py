@@ -466,25 +466,38 @@ def test_each_lip_takes_its_own_motion_though_the_warp_is_off(source):
 
 
 def test_a_blink_that_would_pass_through_is_scaled_to_close_the_lids_exactly():
-    """Lid middles 10 mm apart: a blink that brings the upper one 12 mm down is scaled by
-    10/12 (it then closes exactly); one that brings it 8 mm down is left as it is; without
-    the tracker's landmarks nothing changes."""
+    """An eye 40 mm wide with its lid pairs 10 mm apart: a blink that brings the outer
+    upper lid 12 mm down and the inner 8 mm is scaled by 10/12 at the outer pairs (which
+    then close exactly), left as it is at the inner ones, and linearly in between, by each
+    vertex's place along the eye; a blink that passes nowhere, and any without the
+    tracker's landmarks, is unchanged."""
     from rig import LandmarkEmbedding, arkit_names
     from rig._lids import close_lids
 
-    n = 478
+    n = 480
     V = np.zeros((n, 3))
-    V[159] = (0.03, 0.01, 0.0)  # an upper lid's middle, 10 mm above its lower one (145)
-    V[145] = (0.03, 0.0, 0.0)
-    F = np.repeat(np.arange(n)[:, None], 3, axis=1)  # a point triangle per landmark
-    landmarks = LandmarkEmbedding(np.arange(n), np.tile([1.0, 0.0, 0.0], (n, 1)), np.ones(n, bool))
+    V[33], V[133] = (0.05, 0.005, 0.0), (0.01, 0.005, 0.0)  # the eye's outer and inner corners
+    pairs = ((161, 163), (160, 144), (159, 145), (158, 153), (157, 154))
+    xs = (0.045, 0.04, 0.03, 0.02, 0.015)
+    for (upper, lower), x in zip(pairs, xs):
+        V[upper], V[lower] = (x, 0.01, 0.0), (x, 0.0, 0.0)
+    V[478] = (0.035, 0.01, 0.0)  # a lid vertex halfway between the 2nd and 3rd pairs
+    V[479] = (0.035, 0.03, 0.0)  # and one above it, in the brow
+    F = np.repeat(np.arange(n)[:, None], 3, axis=1)  # a point triangle per vertex
+    landmarks = LandmarkEmbedding(np.arange(478), np.tile([1.0, 0.0, 0.0], (478, 1)), np.ones(478, bool))
     names = arkit_names()
     deltas = np.zeros((len(names), n, 3))
-    left, right = names.index("eyeBlinkLeft"), names.index("eyeBlinkRight")
-    deltas[left, 159] = (0.0, -0.012, 0.0)
-    deltas[right, 159] = (0.0, -0.008, 0.0)
+    right, left = names.index("eyeBlinkRight"), names.index("eyeBlinkLeft")
+    for (upper, _), travel in zip(pairs, (0.012, 0.012, 0.008, 0.008, 0.008)):
+        deltas[right, upper] = (0.0, -travel, 0.0)
+    deltas[right, 478] = (0.0, -0.01, 0.0)
+    deltas[right, 479] = (0.0, -0.002, 0.0)
+    deltas[left, 159] = (0.0, -0.008, 0.0)  # stops short everywhere
     out = close_lids(deltas, names, V, F, landmarks)
-    np.testing.assert_allclose(out[left], deltas[left] * 10 / 12)
-    np.testing.assert_allclose((V + out[left])[159], V[145], atol=1e-12)
-    np.testing.assert_array_equal(out[right], deltas[right])
+    for upper, lower in pairs[:2]:
+        np.testing.assert_allclose((V + out[right])[upper], V[lower], atol=1e-12)
+    np.testing.assert_array_equal(out[right, [p[0] for p in pairs[2:]]], deltas[right, [p[0] for p in pairs[2:]]])
+    halfway = 0.5 * (10 / 12 + 1)
+    np.testing.assert_allclose(out[right, [478, 479]], halfway * deltas[right, [478, 479]])
+    np.testing.assert_array_equal(out[left], deltas[left])
     np.testing.assert_array_equal(close_lids(deltas, names, V, F, None), deltas)
