@@ -118,18 +118,23 @@ def test_the_papers_surface_frames_are_exact_for_a_similarity(source):
     assert _relative_rms(result, truth, _surface(target)).max() <= 1e-6
 
 
+def _grid(cols: int, rows: int):
+    """A flat grid of unit squares, two triangles each: vertices (x, y, 0), triangles and
+    the (rows, cols) table of vertex indices."""
+    x, y = np.meshgrid(np.arange(cols, dtype=float), np.arange(rows, dtype=float))
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(rows, cols)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    return V, np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]), idx
+
+
 def test_unfold_removes_a_fold_and_touches_only_its_neighbourhood():
     """On a flat grid, one vertex pushed 1.5 edges sideways turns its triangles over:
     unfolded, none is turned over, vertices more than a few rings away keep their motion
     exactly, and a shape whose rows are all kept is returned as it was."""
     from rig._unfold import turned_over, unfold
 
-    n = 12
-    x, y = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
-    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    idx = np.arange(x.size).reshape(n, n)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    V, F, idx = _grid(12, 12)
     deltas = np.zeros((2, len(V), 3))
     deltas[:, idx[6, 6]] = [1.5, 0.0, 0.0]
     deltas[:, :, 2] = 0.01 * V[:, 0]  # a gentle tilt everywhere, which must stay
@@ -299,11 +304,7 @@ def test_fade_is_harmonic_and_reaches_zero_at_its_radius():
     from rig._falloff import fade_uncovered, smootherstep
 
     cols, rows = 12, 3
-    x, y = np.meshgrid(np.arange(cols, dtype=float), np.arange(rows, dtype=float))
-    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    idx = np.arange(x.size).reshape(rows, cols)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    V, F, idx = _grid(cols, rows)
     covered = V[:, 0] == 0
     deltas = np.zeros((1, len(V), 3))
     deltas[0, covered] = [0.0, 0.0, 1.0]
@@ -321,11 +322,7 @@ def test_soften_supports_fades_each_shape_into_its_own_still_vertices():
     from rig._falloff import smootherstep, soften_supports
 
     cols, rows = 12, 3
-    x, y = np.meshgrid(np.arange(cols, dtype=float), np.arange(rows, dtype=float))
-    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    idx = np.arange(x.size).reshape(rows, cols)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    F = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    V, F, idx = _grid(cols, rows)
     first, last = V[:, 0] == 0, V[:, 0] == cols - 1
     deltas = np.zeros((3, len(V), 3))
     deltas[0, first] = [0.0, 0.0, 1.0]
