@@ -39,10 +39,10 @@ from rig._lids import close_lids
 from rig._lips import lip_sides, split_lips
 from rig._mouth import mouth_curtain
 from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
-from rig._unfold import unfold_clone
 from rig._mesh import vertex_normals
 from rig._rig import LandmarkEmbedding, Rig
 from rig._transfer import deformation_transfer, local_maps, motion_vector_transfer
+from rig._unfold import unfold_clone
 from rig._warp import fit_affine, rbf_warp
 
 

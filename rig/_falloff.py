@@ -88,9 +88,9 @@ def soften_supports(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, radius: fl
                     fixed: np.ndarray | None = None) -> np.ndarray:
     """``deltas`` (K, n, 3) with each shape's still vertices within ``radius`` (metres, along
     the surface of ``F``) of its moving ones given the faded harmonic extension of their
-    motion (:func:`fade_uncovered`, per shape), so that no edge of ``F`` joins a still vertex
-    to a moving one. Moving rows, ``fixed`` rows (n,) and vertices on no triangle of ``F``
-    are returned unchanged.
+    motion (:func:`fade_uncovered`, per shape), so that each shape's motion falls smoothly to
+    zero instead of stopping at an edge. Moving rows, ``fixed`` rows (n,) and vertices on no
+    triangle of ``F`` are returned unchanged.
     """
     out = np.array(deltas, dtype=np.float64, copy=True)
     keep = np.ones(len(V), dtype=bool)

@@ -32,8 +32,8 @@ OPEN_EYES = 0.5
 SHAPE_GAINS = {"browInnerUp": 1.5, "browOuterUpLeft": 2.0, "browOuterUpRight": 2.0, "mouthUpperUpLeft": 2.0,
                "mouthUpperUpRight": 2.0}
 #: Metres along the skin over which each face unit's motion fades into the vertices it
-#: leaves still: the units stop dead at their supports' edges, a ridge where the brow
-#: raise ends and steps of up to 3 mm beside still vertices.
+#: leaves still: the units stop dead at their supports' edges, which shows as a ridge
+#: across the forehead where the brow raise ends.
 SUPPORT_FADE = 0.03
 
 #: Rig part -> MakeHuman groups that make it (skin is cut at the neck, the rest kept whole).
