@@ -3,6 +3,7 @@ a rig with the 52 shapes, or any mesh (cloned from the head, the clone cached)."
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -20,6 +21,18 @@ def _whole(entry: dict, n_vertices: int) -> bool:
     faces, part = entry.get("faces"), entry.get("face_part")
     return (faces is not None and part is not None and faces.ndim == 2 and faces.shape[1:] == (3,)
             and len(faces) == len(part) > 0 and 0 <= faces.min() and faces.max() < n_vertices)
+
+
+def _rig_digest(rig) -> str:
+    """SHA-256 of what a clone takes from its source: the neutral, the shapes, the triangles
+    and their parts, and the landmark embedding's surface points."""
+    h = hashlib.sha256()
+    parts = [rig.neutral, rig.deltas, rig.faces, rig.face_part]
+    if rig.embedding is not None:
+        parts += [rig.embedding.triangle, rig.embedding.bary, rig.embedding.mask]
+    for a in parts:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
 
 
 def load_character(spec: str | None, source, cache: StageCache, options=None):
@@ -72,8 +85,10 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
     # The entry holds the clone's landmark embedding too (what paints its lips and brows), so
     # a cached clone is the clone itself.
     # Its triangles too: a fused mouth comes back cut open.
-    key = cache_key("clone", __version__, digest, asdict(options), "with its embedding", "parts by role",
-                    "and its triangles", "lids that meet")
+    # And the source it was cloned from: a rebuilt default head (a new rig recipe, or its
+    # embedding's) makes every clone anew.
+    key = cache_key("clone", __version__, digest, _rig_digest(source), asdict(options), "with its embedding",
+                    "parts by role", "and its triangles", "lids that meet")
     hit = cache.load("clone", key)
     if hit is not None and _whole(hit, target.n_vertices):
         return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]], faces=hit["faces"],

@@ -24,3 +24,22 @@ def test_a_cached_clone_keeps_its_embedding_and_paint(default_rig, tmp_path):
     paint = face_paint(again)
     np.testing.assert_allclose(paint, face_paint(first))
     assert (paint.min(axis=1) < 0.9).sum() >= 20  # lips and brows on the mask's own vertices
+
+
+def test_a_clone_of_another_source_is_not_taken_from_the_cache(default_rig, tmp_path):
+    """A rebuilt default head (other shapes) clones the character anew rather than reusing
+    the clone of the old one: the same mask, the source's shapes at half size, half the
+    motion."""
+    from dataclasses import replace
+
+    from pipeline import ensure_embedding
+    from pipeline._cache import StageCache
+    from pipeline._character import load_character
+
+    embedded = ensure_embedding(default_rig)
+    first = load_character("canonical-face", embedded, StageCache(tmp_path))
+    halved = load_character("canonical-face", replace(embedded, deltas=0.5 * embedded.deltas), StageCache(tmp_path))
+    jaw = embedded.names.index("jawOpen")
+    ratio = np.abs(halved.deltas[jaw]).max() / np.abs(first.deltas[jaw]).max()
+    assert 0.4 <= ratio <= 0.6, ratio
+    assert len(list(tmp_path.glob("clone-*.npz"))) == 2
