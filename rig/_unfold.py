@@ -40,17 +40,15 @@ def turned_over(V: np.ndarray, F: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return (_normals(V + delta, F) * _normals(V, F)).sum(axis=1) < 0
 
 
-def near_source_folds(source_V: np.ndarray, source_F: np.ndarray, source_deltas: np.ndarray,
-                      triangle: np.ndarray) -> np.ndarray:
+def near_source_folds(source_F: np.ndarray, folded: np.ndarray, triangle: np.ndarray) -> np.ndarray:
     """Mask (K, n) of the target vertices lying (``triangle``: each one's source triangle)
-    on or beside a source triangle that the same shape turns over on the source itself: a
-    fold the source makes (a closing lid, lips pressed together) is the expression's own."""
-    out = np.zeros((len(source_deltas), len(triangle)), dtype=bool)
-    for k, delta in enumerate(source_deltas):
-        folded = turned_over(source_V, source_F, delta)
-        if folded.any():
-            touching = np.isin(source_F, np.unique(source_F[folded])).any(axis=1)
-            out[k] = touching[triangle]
+    on or beside a source triangle that the same shape turns over on the source itself
+    (``folded``, (K, m) per shape): a fold the source makes (a closing lid, lips pressed
+    together) is the expression's own."""
+    out = np.zeros((len(folded), len(triangle)), dtype=bool)
+    for k, f in enumerate(folded):
+        if f.any():
+            out[k] = np.isin(source_F, np.unique(source_F[f])).any(axis=1)[triangle]
     return out
 
 
@@ -101,11 +99,12 @@ def unfold_clone(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, source_V: np.
     """A clone's ``deltas`` (K, n, 3) unfolded on the target's surface triangles ``F`` (see
     the module's text); ``triangle`` (n,) is each target vertex's source triangle, valid
     where ``covered``."""
-    own = np.array([turned_over(source_V, source_F, d).any() for d in source_deltas])
+    folded = np.array([turned_over(source_V, source_F, d) for d in source_deltas]).reshape(len(source_deltas), -1)
+    own = folded.any(axis=1)
     out, _ = unfold(V, F, deltas, np.repeat(own[:, None], len(V), axis=1))
     if not own.any():
         return out
-    near = near_source_folds(source_V, source_F, source_deltas, triangle) & np.asarray(covered, dtype=bool)
+    near = near_source_folds(source_F, folded, triangle) & np.asarray(covered, dtype=bool)
     near[~own] = True
     trial, _ = unfold(V, F, deltas, near)
     for k in np.flatnonzero(own):
