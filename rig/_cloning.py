@@ -40,7 +40,7 @@ from rig._lips import lip_sides, split_lips
 from rig._mouth import mouth_curtain
 from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
 from rig._mesh import vertex_normals
-from rig._rig import LandmarkEmbedding, Rig
+from rig._rig import LandmarkEmbedding, Rig, part_role
 from rig._transfer import deformation_transfer, local_maps, motion_vector_transfer
 from rig._unfold import unfold_clone
 from rig._warp import fit_affine, rbf_warp
@@ -295,8 +295,10 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     if options.unfold:
         clock = time.perf_counter()
         surface = np.isin(face_part, [k for k, name in enumerate(target.part_names) if plan.role[k] in SURFACE_ROLES])
+        source_surface = np.isin(source.face_part, [k for k, name in enumerate(source.part_names)
+                                                    if part_role(name) in SURFACE_ROLES])
         deltas = unfold_clone(T, TF[surface], deltas, source.neutral, source.faces, source.deltas,
-                              smap.triangle, smap.covered)
+                              smap.triangle, smap.covered, source_surface)
         seconds["unfold"] = time.perf_counter() - clock
     rig = Rig(T, deltas, list(source.names), TF, face_part, list(target.part_names), embedding)
     return CloneResult(rig, smap, D, affine, residual, seconds, plan, curtain)

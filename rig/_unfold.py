@@ -14,6 +14,9 @@ its own mesh. A shape that folds on the source too (a closing lid, pressed lips)
 folds over and beside the source's own, and is smoothed elsewhere (a double chin that
 jawOpen creases) only where that turns fewer triangles over and changes the shape by no
 more than :data:`MOST_CHANGE`: smoothing a coarse mesh's closing lid stops the lids meeting.
+Where such a shape still folds more of the target's surface than the source's own folds do
+of the source's (by count and by area, past :data:`OVER` times), it is smoothed over its
+folds too, the source's included, down to that share, again by no more than MOST_CHANGE.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ STEP = 0.5
 GROW = 4
 #: The largest change (relative RMS) smoothing may make to a shape that folds on the source too.
 MOST_CHANGE = 0.1
+#: How many times the source's own folds (by count or by area) a clone's shape may fold.
+OVER = 1.1
 
 
 def _normals(X: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -53,12 +58,14 @@ def near_source_folds(source_F: np.ndarray, folded: np.ndarray, triangle: np.nda
 
 
 def unfold(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, keep: np.ndarray | None = None,
-           rounds: int = ROUNDS) -> tuple[np.ndarray, np.ndarray]:
+           rounds: int = ROUNDS, allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``deltas`` (K, n, 3) with each shape smoothed where it turns triangles of ``F`` over
     (see the module's text), and the triangles still turned over per shape (K,).
 
     ``keep`` (K, n): per shape, vertices left as they are; a triangle turned over with a
     corner among them is the expression's own fold and is left too (:func:`near_source_folds`).
+    ``allowed`` (K, 2): per shape, a count of turned-over triangles and a share of ``F``'s
+    area at or under either of which the shape is left as it is (None: no fold is allowed).
     Only vertices in the turned-over triangles' neighbourhoods change, through the edges of
     ``F``; rows of vertices on no triangle of ``F`` are returned unchanged.
     """
@@ -70,17 +77,20 @@ def unfold(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, keep: np.ndarray | 
     e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
     A = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
     degree = np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1.0)
+    area = np.linalg.norm(_normals(V, F), axis=1)
+    share = area / max(float(area.sum()), 1e-30)
     for k in range(len(out)):
         D = out[k]
         kept = np.zeros(n, dtype=bool) if keep is None else keep[k]
         own = kept[F].any(axis=1)
+        count, most = (-1, -1.0) if allowed is None else allowed[k]
 
         def folds():
             return turned_over(V, F, D) & ~own
 
         flipped = folds()
         for r in range(rounds):
-            if not flipped.any():
+            if not flipped.any() or flipped.sum() <= count or share[flipped].sum() <= most:
                 break
             region = np.zeros(n, dtype=bool)
             region[F[flipped].ravel()] = True
@@ -95,10 +105,12 @@ def unfold(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, keep: np.ndarray | 
 
 
 def unfold_clone(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, source_V: np.ndarray, source_F: np.ndarray,
-                 source_deltas: np.ndarray, triangle: np.ndarray, covered: np.ndarray) -> np.ndarray:
+                 source_deltas: np.ndarray, triangle: np.ndarray, covered: np.ndarray,
+                 source_surface: np.ndarray | None = None) -> np.ndarray:
     """A clone's ``deltas`` (K, n, 3) unfolded on the target's surface triangles ``F`` (see
     the module's text); ``triangle`` (n,) is each target vertex's source triangle, valid
-    where ``covered``."""
+    where ``covered``; ``source_surface`` (m,) marks the source's surface triangles, whose
+    area the source's folds are measured against (None: all of ``source_F``)."""
     folded = np.array([turned_over(source_V, source_F, d) for d in source_deltas]).reshape(len(source_deltas), -1)
     own = folded.any(axis=1)
     out, _ = unfold(V, F, deltas, np.repeat(own[:, None], len(V), axis=1))
@@ -108,7 +120,32 @@ def unfold_clone(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, source_V: np.
     near[~own] = True
     trial, _ = unfold(V, F, deltas, near)
     for k in np.flatnonzero(own):
-        change = np.sqrt(np.sum((trial[k] - deltas[k]) ** 2) / max(float(np.sum(deltas[k] ** 2)), 1e-30))
-        if turned_over(V, F, trial[k]).sum() < turned_over(V, F, deltas[k]).sum() and change <= MOST_CHANGE:
+        fewer = turned_over(V, F, trial[k]).sum() < turned_over(V, F, deltas[k]).sum()
+        if fewer and _change(trial[k], deltas[k]) <= MOST_CHANGE:
             out[k] = trial[k]
+    # A finer or reshaped mesh can fold more of its skin than the source does even over the
+    # source's own folds: those are smoothed down to the source's share (by count or by
+    # area), while that changes the shape by no more than MOST_CHANGE.
+    surface = np.ones(len(source_F), dtype=bool) if source_surface is None else np.asarray(source_surface, dtype=bool)
+    area = np.linalg.norm(_normals(source_V, source_F), axis=1) * surface
+    allowed = np.stack([np.floor(OVER * folded[:, surface].sum(axis=1)),
+                        OVER * (folded * area).sum(axis=1) / max(float(area.sum()), 1e-30)], axis=1)
+    over = [k for k in np.flatnonzero(own) if _over(V, F, out[k], allowed[k])]
+    if over:
+        trial, _ = unfold(V, F, out[over], allowed=allowed[over])
+        for j, k in enumerate(over):
+            if _change(trial[j], deltas[k]) <= MOST_CHANGE:
+                out[k] = trial[j]
     return out
+
+
+def _change(D: np.ndarray, D0: np.ndarray) -> float:
+    """The relative RMS change from ``D0`` to ``D``."""
+    return float(np.sqrt(np.sum((D - D0) ** 2) / max(float(np.sum(D0 ** 2)), 1e-30)))
+
+
+def _over(V: np.ndarray, F: np.ndarray, D: np.ndarray, allowed: np.ndarray) -> bool:
+    """Whether ``D`` turns over more triangles of ``F`` than ``allowed`` (count, area share) lets by both."""
+    flipped = turned_over(V, F, D)
+    area = np.linalg.norm(_normals(V, F), axis=1)
+    return bool(flipped.sum() > allowed[0] and area[flipped].sum() / max(float(area.sum()), 1e-30) > allowed[1])

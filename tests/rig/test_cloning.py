@@ -148,6 +148,49 @@ def test_unfold_removes_a_fold_and_touches_only_its_neighbourhood():
     np.testing.assert_array_equal(out[1], deltas[1])
 
 
+def test_unfold_stops_once_a_shape_folds_no_more_than_allowed():
+    """A row of six vertices pushed four edges sideways on a flat grid turns 12 triangles
+    over. Allowed as many as it turns, it is left exactly as it is; allowed one fewer (by
+    count, or by their share of the area), the smoothing stops at or under that, short of
+    unfolding everything, and changes the shape less than unfolding it all does."""
+    from rig._unfold import turned_over, unfold
+
+    V, F, idx = _grid(16, 12)
+    D = np.zeros((1, len(V), 3))
+    D[0, idx[3:9, 7]] = [4.0, 0.0, 0.0]
+    count = int(turned_over(V, F, D[0]).sum())
+    assert count == 12
+    same, left = unfold(V, F, D, allowed=np.array([[count, -1.0]]))
+    np.testing.assert_array_equal(same, D)
+    full, _ = unfold(V, F, D)
+    area = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    share = (count - 1) * area[0] / area.sum()  # the grid's triangles are all the same size
+    for allowed in ([count - 1, -1.0], [-1, share]):
+        out, left = unfold(V, F, D, allowed=np.array([allowed]))
+        assert 0 < left[0] <= count - 1
+        assert np.abs(out - D).sum() < np.abs(full - D).sum()
+
+
+def test_a_clone_folds_no_more_than_the_source_where_the_source_folds_too(source):
+    """On the double-chin target (the source's own mesh, reshaped 3 cm under the chin and by
+    under a millimetre at the mouth) mouthClose presses the mouth corners as the source
+    does: it turns over no more triangles than the source's own mouthClose (+10%), and the
+    clone's mouthClose stays within 10% of the mapped motion (relative RMS)."""
+    from rig._unfold import turned_over
+
+    target = _double_chin(source)
+    V, P = target.neutral, _points(source)
+    plain = clone_rig(source, target, P, P, CloneOptions(unfold=False))
+    result = clone_rig(source, target, P, P)
+    k = source.names.index("mouthClose")
+    F = source.faces[np.isin(source.face_part, [0, 4])]  # skin and tongue
+    own = turned_over(source.neutral, F, source.deltas[k]).sum()
+    assert own >= 10
+    assert turned_over(V, F, result.rig.deltas[k]).sum() <= 1.1 * own
+    change = result.rig.deltas[k] - plain.rig.deltas[k]
+    assert np.sqrt((change ** 2).sum() / (plain.rig.deltas[k] ** 2).sum()) <= 0.1
+
+
 def test_unfolding_smooths_only_the_folds_the_source_does_not_make(source):
     """On the finer affine target the mapped deltas turn triangles over in shapes whose
     source turns none (the mouth corner in mouthSmileRight): unfolded, those shapes turn
@@ -262,6 +305,18 @@ def test_local_maps_on_a_planar_patch_keep_the_normal():
     np.testing.assert_allclose(maps[12], np.diag([2.0, 0.5, 1.0]), atol=1e-9)
 
 
+def _double_chin(source):
+    """The source's mesh with a double chin 3 cm out along the normals (a bare mesh)."""
+    from rig._mesh import vertex_normals
+
+    V = source.neutral.copy()
+    N, _ = vertex_normals(V, source.faces)
+    skin = source.vertices_of_part("skin")
+    bump = np.exp(-np.sum((V[skin] - [0.0, -0.115, 0.04]) ** 2, axis=1) / (2 * 0.025 ** 2))
+    V[skin] += 0.03 * bump[:, None] * N[skin]
+    return Rig(V, np.zeros((0, len(V), 3)), [], source.faces, source.face_part, source.part_names)
+
+
 def _still_step(rig, deltas):
     """The largest motion (over shapes) of a vertex joined by an edge to a vertex that does not move."""
     F = rig.faces
@@ -274,14 +329,7 @@ def _still_step(rig, deltas):
 def test_motion_fades_out_where_the_source_does_not_reach(source):
     """A double chin 3 cm out from the source's: the vertices there are beyond reach, and the
     jaw's motion fades into them instead of stopping at a crease."""
-    from rig._mesh import vertex_normals
-
-    V = source.neutral.copy()
-    N, _ = vertex_normals(V, source.faces)
-    skin = source.vertices_of_part("skin")
-    bump = np.exp(-np.sum((V[skin] - [0.0, -0.115, 0.04]) ** 2, axis=1) / (2 * 0.025 ** 2))
-    V[skin] += 0.03 * bump[:, None] * N[skin]
-    target = Rig(V, np.zeros((0, len(V), 3)), [], source.faces, source.face_part, source.part_names)
+    target = _double_chin(source)
     P = _points(source)
     # Unfolding would smooth the crease at the chin too: the fade alone is checked here.
     still = clone_rig(source, target, P, P, CloneOptions(fade=0.0, unfold=False))
