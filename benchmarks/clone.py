@@ -18,10 +18,11 @@ Test characters, all made from real meshes (tests/characters.py):
   the command's own automatic correspondences.
 
 For every target and method it prints: the median seconds of ``clone_rig`` (correspondences
-given); the shape flipping most triangles (by their share of the surface's area, so that
-meshes of other resolutions compare) against the source's own for it (the goal: no more than
-110%; where the right answer is known, against its own flips on the same mesh, since a finer
-mesh folds more small triangles in the same crease), and the shapes over the source's own count by more than 10%;
+given); the shape flipping most triangles of the surface parts (skin, tongue; by their share
+of those parts' area, so that meshes of other resolutions compare) against the source's own
+for it (the goal: no more than 110%; where the right answer is known, against its own flips
+on the same mesh, since a finer mesh folds more small triangles in the same crease), the
+shapes over the source's own count by more than 10%, and those over by both count and area;
 the largest motion of a vertex joined to a still one (goal ≤ 1 mm), and beside one moving under 0.1 mm; and, where the right
 answer is known, the median cosine and norm ratio over the vertices moving more than a
 fifth of the shape's largest motion (the worst shape's). For ``multipart`` also the eyes'
@@ -58,8 +59,9 @@ def edges(F: np.ndarray) -> np.ndarray:
 
 
 def flips(V: np.ndarray, F: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per shape (K,): the triangles whose normal turns more than 90 degrees at weight 1, and
-    their share of the mesh's area in parts per million (comparable across resolutions)."""
+    """Per shape (K,): the triangles of ``F`` whose normal turns more than 90 degrees at
+    weight 1, and their share of ``F``'s area in parts per million (comparable across
+    resolutions)."""
     def normals(X):
         return np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
 
@@ -67,6 +69,14 @@ def flips(V: np.ndarray, F: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray,
     area = np.linalg.norm(n0, axis=1)
     flipped = np.array([(normals(V + d) * n0).sum(axis=1) < 0 for d in deltas])
     return flipped.sum(axis=1), 1e6 * (flipped * area).sum(axis=1) / area.sum()
+
+
+def surface_faces(rig) -> np.ndarray:
+    """The triangles of ``rig``'s surface parts (skin, tongue): the ones that can fold."""
+    from rig import part_role
+    from rig._parts import SURFACE_ROLES
+
+    return rig.faces[np.isin(rig.face_part, [k for k, p in enumerate(rig.part_names) if part_role(p) in SURFACE_ROLES])]
 
 
 def still_step(F: np.ndarray, deltas: np.ndarray, still: float = 0.0) -> tuple[float, int]:
@@ -252,7 +262,7 @@ def main() -> None:
 
     names = args.targets.split(",")
     source = ensure_embedding(load_rig(default_rig_path()))
-    own_flips, own_area = flips(source.neutral, source.faces, source.deltas)
+    own_flips, own_area = flips(source.neutral, surface_faces(source), source.deltas)
     own_step, own_shape = still_step(source.faces, source.deltas)
     cases = targets(source, names)
     if "canonical" in names:
@@ -271,22 +281,24 @@ def main() -> None:
                 result = clone_rig(source, target, Q_src, Q_tgt, options, landmarks)
                 times.append(time.perf_counter() - t0)
             d = result.rig.deltas
-            f, fa = flips(target.neutral, result.rig.faces, d)
+            f, fa = flips(target.neutral, surface_faces(result.rig), d)
             worst = int(np.argmax(fa - 1.1 * own_area))
             jaw = source.names.index("jawOpen")
             step, step_shape = still_step(result.rig.faces, d)
             near, near_shape = still_step(result.rig.faces, d, 1e-4)
             counted = np.flatnonzero(f > 1.1 * own_flips)
+            both = np.flatnonzero((f > 1.1 * own_flips) & (fa > 1.1 * own_area + 1e-9))
             line = (f"  {label:12s} {statistics.median(times):5.2f} s; flipped triangles (area ppm): worst "
                     f"{source.names[worst]} {f[worst]} ({fa[worst]:.0f}; source {own_flips[worst]}, {own_area[worst]:.0f}), "
                     f"jawOpen {f[jaw]} ({fa[jaw]:.0f}; source {own_flips[jaw]}, {own_area[jaw]:.0f}), "
                     f"{int((fa > 1.1 * own_area + 1e-9).sum())} shapes over 110% of the source's area;\n"
                     f"               by count {len(counted)} shapes over 110% of the source's "
-                    f"({', '.join(f'{source.names[k]} {f[k]}/{own_flips[k]}' for k in counted) or 'none'});\n"
+                    f"({', '.join(f'{source.names[k]} {f[k]}/{own_flips[k]}' for k in counted) or 'none'}); "
+                    f"by count and by area {len(both)};\n"
                     f"               still-vertex step {1000 * step:.2f} mm ({source.names[step_shape]}), beside a vertex "
                     f"moving < 0.1 mm {1000 * near:.2f} mm ({source.names[near_shape]}); uncovered {len(result.uncovered)}")
             if truth is not None:
-                tf, tfa = flips(target.neutral, result.rig.faces, truth)
+                tf, tfa = flips(target.neutral, surface_faces(result.rig), truth)
                 over = fa > 1.1 * tfa + 1e-9
                 line += (f"\n               flips of the right answer itself on this mesh: jawOpen {tf[jaw]} ({tfa[jaw]:.0f}), "
                          f"{int((tf > 1.1 * own_flips).sum())} shapes over 110% of the source's count; "
