@@ -57,6 +57,37 @@ def near_source_folds(source_F: np.ndarray, folded: np.ndarray, triangle: np.nda
     return out
 
 
+class _Surface:
+    """Triangles ``F`` of the mesh ``V`` with what testing and smoothing their folds needs,
+    built once: the edge graph (``A``, ``degree``), each vertex's triangles (``incident``),
+    the normals at rest and each triangle's share of the area."""
+
+    def __init__(self, V: np.ndarray, F: np.ndarray):
+        n, m = len(V), len(F)
+        self.V, self.F = V, F
+        e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+        self.A = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+        self.degree = np.maximum(np.asarray(self.A.sum(axis=1)).ravel(), 1.0)
+        self.incident = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
+        self.rest = _normals(V, F)
+        area = np.linalg.norm(self.rest, axis=1)
+        self.share = area / max(float(area.sum()), 1e-30)
+
+    def turned(self, D: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
+        """Mask of the triangles (all, or ``faces``) that turn over when the mesh moves by ``D``."""
+        if faces is None:
+            X, rest = (self.V + D)[self.F], self.rest
+        else:
+            F = self.F[faces]
+            X, rest = self.V[F] + D[F], self.rest[faces]
+        return (np.cross(X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]) * rest).sum(axis=1) < 0
+
+    def over(self, D: np.ndarray, allowed: np.ndarray) -> bool:
+        """Whether ``D`` turns over more triangles than ``allowed`` (count, area share) lets by both."""
+        flipped = self.turned(D)
+        return bool(flipped.sum() > allowed[0] and self.share[flipped].sum() > allowed[1])
+
+
 def unfold(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, keep: np.ndarray | None = None,
            rounds: int = ROUNDS, allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``deltas`` (K, n, 3) with each shape smoothed where it turns triangles of ``F`` over
@@ -69,37 +100,37 @@ def unfold(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, keep: np.ndarray | 
     Only vertices in the turned-over triangles' neighbourhoods change, through the edges of
     ``F``; rows of vertices on no triangle of ``F`` are returned unchanged.
     """
+    if len(F) == 0:
+        return np.array(deltas, dtype=np.float64, copy=True), np.zeros(len(deltas), dtype=np.int64)
+    return _unfold(_Surface(V, F), deltas, keep, rounds, allowed)
+
+
+def _unfold(mesh: _Surface, deltas, keep=None, rounds: int = ROUNDS, allowed=None):
     out = np.array(deltas, dtype=np.float64, copy=True)
     left = np.zeros(len(out), dtype=np.int64)
-    if len(F) == 0:
-        return out, left
-    n = len(V)
-    e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
-    A = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
-    degree = np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1.0)
-    area = np.linalg.norm(_normals(V, F), axis=1)
-    share = area / max(float(area.sum()), 1e-30)
+    F, A, n = mesh.F, mesh.A, len(mesh.V)
     for k in range(len(out)):
         D = out[k]
         kept = np.zeros(n, dtype=bool) if keep is None else keep[k]
         own = kept[F].any(axis=1)
+        if own.all():  # every triangle is the expression's own: nothing to smooth
+            continue
         count, most = (-1, -1.0) if allowed is None else allowed[k]
-
-        def folds():
-            return turned_over(V, F, D) & ~own
-
-        flipped = folds()
+        turned = mesh.turned(D)
+        flipped = turned & ~own
         for r in range(rounds):
-            if not flipped.any() or flipped.sum() <= count or share[flipped].sum() <= most:
+            if not flipped.any() or flipped.sum() <= count or mesh.share[flipped].sum() <= most:
                 break
             region = np.zeros(n, dtype=bool)
             region[F[flipped].ravel()] = True
             for _ in range(1 + r // GROW):  # the neighbourhood widens while a fold persists
                 region |= (A @ region.astype(np.float64)) > 0
             rows = np.flatnonzero(region & ~kept)
-            mean = (A[rows] @ D) / degree[rows, None]
+            mean = (A[rows] @ D) / mesh.degree[rows, None]
             D[rows] += STEP * (mean - D[rows])
-            flipped = folds()
+            moved = np.unique(mesh.incident[rows].indices)  # only their triangles can have turned
+            turned[moved] = mesh.turned(D, moved)
+            flipped = turned & ~own
         left[k] = int(flipped.sum())
     return out, left
 
@@ -111,28 +142,32 @@ def unfold_clone(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, source_V: np.
     the module's text); ``triangle`` (n,) is each target vertex's source triangle, valid
     where ``covered``; ``source_surface`` (m,) marks the source's surface triangles, whose
     area the source's folds are measured against (None: all of ``source_F``)."""
-    folded = np.array([turned_over(source_V, source_F, d) for d in source_deltas]).reshape(len(source_deltas), -1)
+    source = _Surface(source_V, source_F)
+    folded = np.array([source.turned(d) for d in source_deltas]).reshape(len(source_deltas), -1)
     own = folded.any(axis=1)
-    out, _ = unfold(V, F, deltas, np.repeat(own[:, None], len(V), axis=1))
+    if len(F) == 0:
+        return np.array(deltas, dtype=np.float64, copy=True)
+    mesh = _Surface(V, F)
+    out, _ = _unfold(mesh, deltas, np.repeat(own[:, None], len(V), axis=1))
     if not own.any():
         return out
     near = near_source_folds(source_F, folded, triangle) & np.asarray(covered, dtype=bool)
     near[~own] = True
-    trial, _ = unfold(V, F, deltas, near)
+    trial, _ = _unfold(mesh, deltas, near)
     for k in np.flatnonzero(own):
-        fewer = turned_over(V, F, trial[k]).sum() < turned_over(V, F, deltas[k]).sum()
+        fewer = mesh.turned(trial[k]).sum() < mesh.turned(deltas[k]).sum()
         if fewer and _change(trial[k], deltas[k]) <= MOST_CHANGE:
             out[k] = trial[k]
     # A finer or reshaped mesh can fold more of its skin than the source does even over the
     # source's own folds: those are smoothed down to the source's share (by count or by
     # area), while that changes the shape by no more than MOST_CHANGE.
     surface = np.ones(len(source_F), dtype=bool) if source_surface is None else np.asarray(source_surface, dtype=bool)
-    area = np.linalg.norm(_normals(source_V, source_F), axis=1) * surface
+    area = np.linalg.norm(source.rest, axis=1) * surface
     allowed = np.stack([np.floor(OVER * folded[:, surface].sum(axis=1)),
                         OVER * (folded * area).sum(axis=1) / max(float(area.sum()), 1e-30)], axis=1)
-    over = [k for k in np.flatnonzero(own) if _over(V, F, out[k], allowed[k])]
+    over = [k for k in np.flatnonzero(own) if mesh.over(out[k], allowed[k])]
     if over:
-        trial, _ = unfold(V, F, out[over], allowed=allowed[over])
+        trial, _ = _unfold(mesh, out[over], allowed=allowed[over])
         for j, k in enumerate(over):
             if _change(trial[j], deltas[k]) <= MOST_CHANGE:
                 out[k] = trial[j]
@@ -142,10 +177,3 @@ def unfold_clone(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, source_V: np.
 def _change(D: np.ndarray, D0: np.ndarray) -> float:
     """The relative RMS change from ``D0`` to ``D``."""
     return float(np.sqrt(np.sum((D - D0) ** 2) / max(float(np.sum(D0 ** 2)), 1e-30)))
-
-
-def _over(V: np.ndarray, F: np.ndarray, D: np.ndarray, allowed: np.ndarray) -> bool:
-    """Whether ``D`` turns over more triangles of ``F`` than ``allowed`` (count, area share) lets by both."""
-    flipped = turned_over(V, F, D)
-    area = np.linalg.norm(_normals(V, F), axis=1)
-    return bool(flipped.sum() > allowed[0] and area[flipped].sum() / max(float(area.sum()), 1e-30) > allowed[1])
