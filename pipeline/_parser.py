@@ -265,8 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "with its material. Motion fades out where the source head does not reach, a mouth "
                                    "closed by triangles from lip to lip is cut open, a blink stops where the tracked lids "
                                    "meet, and triangles a shape would turn over where the source's does not are "
-                                   "smoothed out (where the source's folds too, down to its share of the skin). The result carries the landmark embedding, so it can be driven from "
-                                   "video at once.")
+                                   "smoothed out (where the source's folds too, down to its share of the skin). The "
+                                   "result carries the landmark embedding, so it can be driven from video at once.")
     c.add_argument("--target", type=Path, required=True, help="the character: .obj, .glb or a rig .npz (metres, +Y up, facing +Z, or see --scale/--up/--forward)")
     c.add_argument("-o", "--output", type=Path, default=Path("out/character_rig.glb"), help="the cloned rig to write (.glb or .npz)")
     c.add_argument("--rig", type=Path, default=None, help="the source rig (default: the built-in head)%(default).0s")
