@@ -36,7 +36,7 @@ from rig._closest import closest_points
 from rig._correspondence import SurfaceMap, part_groups, surface_map
 from rig._falloff import fade_uncovered
 from rig._lids import close_lids
-from rig._lips import lip_sides, split_lips
+from rig._lips import inner_lips_on_their_lips, lip_sides, split_lips
 from rig._mouth import mouth_curtain
 from rig._parts import SURFACE_ROLES, PartPlan, follow_skin, plan_parts, rigid_parts
 from rig._mesh import vertex_normals
@@ -78,7 +78,8 @@ class CloneOptions:
     open_mouth : bool
         Cut a fused mouth open along its lip line (``rig._mouth``), so ``jawOpen`` opens a hole.
     lip_line : bool
-        Place each lip's vertices on the source's same lip only (``rig._lips``).
+        Place each lip's vertices on the source's same lip only, and the clone's inner-lip
+        landmarks on their own lip (``rig._lips``).
     unfold : bool
         Smooth out the triangles a shape turns over where the source's same shape does not
         fold (``rig._unfold``).
@@ -292,6 +293,9 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
         curtain = mouth_curtain(T, TF, target_skin, deltas[source.names.index("jawOpen")], embedding.points(T, TF))
         if len(curtain):
             TF, face_part, embedding = _cut(T, TF, face_part, embedding, curtain, target.part_names.index(target.skin_part))
+    if options.lip_line and embedding is not None and len(embedding.triangle) >= 468:
+        skin_faces = np.flatnonzero(face_part == target.part_names.index(target.skin_part))
+        embedding = inner_lips_on_their_lips(T, TF, skin_faces, embedding)
     if options.unfold:
         clock = time.perf_counter()
         surface = np.isin(face_part, [k for k, name in enumerate(target.part_names) if plan.role[k] in SURFACE_ROLES])

@@ -13,8 +13,11 @@ lower lip, and lower-lip ones off the upper lip.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from rig._closest import closest_points
 from rig._falloff import surface_distance
 
 #: FaceMesh landmarks of the upper and lower lip's outer contour, corners left out (the inner
@@ -23,6 +26,9 @@ UPPER_LIP = (185, 40, 39, 37, 0, 267, 269, 270, 409)
 LOWER_LIP = (146, 91, 181, 84, 17, 314, 405, 321, 375)
 #: The outer mouth corners, whose distance is the mouth's width.
 CORNERS = (61, 291)
+#: FaceMesh landmarks of the upper and lower lip's inner contour, corners left out.
+UPPER_INNER = (191, 80, 81, 82, 13, 312, 311, 310, 415)
+LOWER_INNER = (95, 88, 178, 87, 14, 317, 402, 318, 324)
 
 #: Vertex labels.
 REST, UPPER, LOWER = 0, 1, 2
@@ -81,3 +87,26 @@ def split_lips(groups: list, skin_source_faces: np.ndarray, source_faces: np.nda
         if len(rest):
             out.append((faces, rest))
     return out
+
+
+def inner_lips_on_their_lips(V: np.ndarray, F: np.ndarray, skin: np.ndarray, embedding):
+    """``embedding`` (a :class:`rig.LandmarkEmbedding` of the mesh ``V``, ``F``) with each
+    inner-lip landmark on its own lip: snapped to the nearest point of the ``skin`` triangles
+    (indices into ``F``) that have no corner on the other lip (:func:`lip_sides`). Closed
+    lips touch, so a carried landmark of the lower lip's rim can land on the upper lip (or
+    stay there when the triangles between the lips are cut); jawOpen then leaves it behind
+    with the upper lip, and a fit of the clone reads the mouth as shut. Unchanged where the
+    lips are not found."""
+    P = embedding.points(V, F)
+    labels = lip_sides(V, F, skin, P, embedding.mask)
+    if not (labels == UPPER).any() or not (labels == LOWER).any():
+        return embedding
+    triangle, bary = embedding.triangle.copy(), embedding.bary.copy()
+    corner = labels[F[skin]]
+    for ids, other in ((UPPER_INNER, LOWER), (LOWER_INNER, UPPER)):
+        ids = [i for i in ids if embedding.mask[i]]
+        allowed = skin[~(corner == other).any(axis=1)]
+        if ids and len(allowed):
+            tri, b = closest_points(V, F[allowed], P[ids])
+            triangle[ids], bary[ids] = allowed[tri], b
+    return replace(embedding, triangle=triangle, bary=bary)

@@ -485,6 +485,30 @@ def test_a_fused_mouth_is_cut_open_along_the_lips(source):
     assert len(clone_rig(source, source, _points(source), _points(source)).curtain) == 0
 
 
+def test_the_clones_inner_lip_landmarks_part_with_its_lips(source):
+    """On MediaPipe's canonical face, whose vertex i is landmark i, the clone's embedding puts
+    each inner-lip landmark on its own lip: in jawOpen the upper and lower landmarks of each
+    pair from the middle to the corners part by at least a quarter as much as the pair's own
+    vertices do, the middle pair (13, 14) within 10%. (Carried onto the closed mouth, the
+    lower lip's rim landmarks had landed on the upper lip and stayed with it.)"""
+    from physrig.paths import face_model_dir
+    from rig._lips import LOWER_INNER, UPPER_INNER
+    from tracking import canonical_face
+
+    V, F = canonical_face(face_model_dir())
+    target = Rig(V * 0.01, np.zeros((0, len(V), 3)), [], F)
+    rig = clone_rig(source, target, _points(source), target.neutral[IDS]).rig
+    X = rig.neutral + rig.deltas[source.names.index("jawOpen")]
+    P = rig.embedding.points(X, rig.faces)
+    pairs = [(13, 14), (82, 87), (312, 317), (81, 178), (311, 402), (80, 88), (310, 318)]
+    assert {u for u, _ in pairs} <= set(UPPER_INNER) and {lo for _, lo in pairs} <= set(LOWER_INNER)
+    for upper, lower in pairs:
+        true_gap = X[upper, 1] - X[lower, 1]
+        assert true_gap > 0.01
+        assert P[upper, 1] - P[lower, 1] >= 0.25 * true_gap, (upper, lower)
+    np.testing.assert_allclose(P[13, 1] - P[14, 1], X[13, 1] - X[14, 1], rtol=0.1)
+
+
 def _torn(rig, shape, names):
     """Skin triangles whose corners ``shape`` moves apart by more than half its largest motion."""
     F = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
