@@ -28,7 +28,8 @@ answer is known, the median cosine and norm ratio over the vertices moving more 
 fifth of the shape's largest motion (the worst shape's). For ``multipart`` also the eyes'
 turn against the source's and the teeth's jawOpen; for every target (the default method)
 the triangles of a fused mouth cut open, the holes at the mouth, the least gap between the
-lip rims in jawOpen (negative where they cross) and the triangles jawOpen tears (corners moved
+lip rims in jawOpen (negative where they cross), the least height of the upper inner lip
+over the lower at seven landmark pairs (any mouth) and the triangles jawOpen tears (corners moved
 apart by more than half its largest motion), and how far each blink's upper lid landmarks
 travel towards the lower ones (a fraction of the opening, against the source's); last, the whole command (automatic
 correspondences, writing the GLB) on the ``multipart`` OBJ.
@@ -120,8 +121,9 @@ def mouth_figures(rig, source_names) -> str:
     skin = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
     holes = [loop for loop in boundary_loops(skin)
              if np.linalg.norm((rig.neutral[loop].mean(axis=0) - centre)[:2]) < 0.6 * width]
+    lips = inner_lip_gap(rig, source_names)
     if len(holes) != 1:
-        return f"{len(holes)} holes at the mouth"
+        return f"{len(holes)} holes at the mouth; {lips}"
     rim = np.asarray(holes[0])
     X = (rig.neutral + jaw)[rim]
     motion = np.linalg.norm(jaw[rim], axis=1)
@@ -131,7 +133,24 @@ def mouth_figures(rig, source_names) -> str:
     xs, ys = X[upper, 0][order], X[upper, 1][order]
     inside = (X[lower, 0] > xs[0]) & (X[lower, 0] < xs[-1])
     gap = np.interp(X[lower, 0][inside], xs, ys) - X[lower, 1][inside]
-    return f"1 hole at the mouth ({len(rim)} rim vertices); least gap between the lips in jawOpen {1000 * gap.min():.1f} mm"
+    return (f"1 hole at the mouth ({len(rim)} rim vertices); least gap between the lips in jawOpen "
+            f"{1000 * gap.min():.1f} mm; {lips}")
+
+
+#: Upper and lower inner-lip landmarks facing each other, from the middle out to both corners.
+INNER_LIPS = ((13, 14), (82, 87), (312, 317), (81, 178), (311, 402), (80, 88), (310, 318))
+
+
+def inner_lip_gap(rig, source_names) -> str:
+    """The least height of the upper inner lip over the lower at the INNER_LIPS landmark
+    pairs in jawOpen at weights ½ and 1 (negative: the lips cross); meaningful on any mouth,
+    one whose lips run on into a mouth bag included."""
+    k = source_names.index("jawOpen")
+    gaps = []
+    for w in (0.5, 1.0):
+        P = rig.embedding.points(rig.neutral + w * rig.deltas[k], rig.faces)
+        gaps += [P[u, 1] - P[lo, 1] for u, lo in INNER_LIPS]
+    return f"least height of the upper inner lip over the lower in jawOpen {1000 * min(gaps):.2f} mm"
 
 
 def torn(rig, names) -> int:
