@@ -89,7 +89,7 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
     # embedding's) makes every clone anew.
     key = cache_key("clone", __version__, digest, _rig_digest(source), asdict(options), "with its embedding",
                     "parts by role", "and its triangles", "lids that meet", "folds down to the source's",
-                    "inner lips on their lips")
+                    "inner lips on their lips", "irises on the eyes")
     hit = cache.load("clone", key)
     if hit is not None and _whole(hit, target.n_vertices):
         return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]], faces=hit["faces"],

@@ -216,14 +216,30 @@ def _cut(V: np.ndarray, F: np.ndarray, face_part: np.ndarray, embedding: Landmar
 
 
 def carry_embedding(embedding: LandmarkEmbedding, source: Rig, warp, target_V: np.ndarray,
-                    target_F: np.ndarray, target_skin: np.ndarray) -> tuple[LandmarkEmbedding, np.ndarray]:
+                    target_F: np.ndarray, target_skin: np.ndarray, target_part: np.ndarray | None = None,
+                    plan: PartPlan | None = None) -> tuple[LandmarkEmbedding, np.ndarray]:
     """The source's landmark embedding on the target: each landmark's source point warped,
-    then snapped to the nearest point of the target's skin triangles (``target_skin``).
+    then snapped to the nearest point of the target's skin triangles (``target_skin``), or,
+    for a landmark on a source eye (the irises'), of the target parts the ``plan`` takes
+    from that eye (``target_part``: each target triangle's part), where there are any.
     Also returns the warped points (L, 3), before snapping."""
     P = warp(embedding.points(source.neutral, source.faces))
-    sub = target_F[target_skin]
-    tri, bary = closest_points(target_V, sub, P)
-    carried = LandmarkEmbedding(target_skin[tri], bary, embedding.mask.copy(),
+    onto = np.zeros(len(P), dtype=np.int64)  # 0: the skin; k: the k-th group of eye triangles
+    groups = [target_skin]
+    if plan is not None and target_part is not None:
+        on = source.face_part[embedding.triangle]
+        for s in np.unique(on):
+            parts = [k for k, r in enumerate(plan.role) if r == "eye" and plan.source_part[k] == s]
+            faces = np.flatnonzero(np.isin(target_part, parts))
+            if part_role(source.part_names[s]) == "eye" and len(faces):
+                onto[on == s] = len(groups)
+                groups.append(faces)
+    triangle, bary = np.zeros(len(P), dtype=np.int64), np.zeros((len(P), 3))
+    for k, faces in enumerate(groups):
+        ids = np.flatnonzero(onto == k)
+        tri, b = closest_points(target_V, target_F[faces], P[ids])
+        triangle[ids], bary[ids] = faces[tri], b
+    carried = LandmarkEmbedding(triangle, bary, embedding.mask.copy(),
                                 None if embedding.contour is None else embedding.contour.copy())
     return carried, P
 
@@ -265,7 +281,7 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     target_skin = np.flatnonzero(target.face_part == target.part_names.index(target.skin_part))
     embedding = None
     if source.embedding is not None:
-        embedding, P = carry_embedding(source.embedding, source, warp, T, TF, target_skin)
+        embedding, P = carry_embedding(source.embedding, source, warp, T, TF, target_skin, target.face_part, plan)
         if options.lip_line:
             groups = _lip_groups(source, target, embedding, groups)
     smap = surface_map(D, source.faces, T, T_normals, groups, centre, options.max_angle_deg, options.max_distance)

@@ -421,6 +421,21 @@ def test_multipart_eyeballs_turn_about_their_own_centres(multipart, source):
         assert np.abs(result.rig.deltas[k, target.vertices_of_part(still)]).max() == 0.0
 
 
+def test_the_clones_iris_landmarks_sit_on_its_eyeballs(multipart, source):
+    """The source's iris landmarks (468-477) lie on its eyes; the clone's lie on the eyeball
+    of the same side, not on the lids in front of it (which a blink moves and the eyes'
+    turn does not); on the source itself they come back exactly."""
+    target, result = multipart
+    side = {"eye_left": "Eyeball_L", "eye_right": "Eyeball_R"}
+    iris = np.arange(468, 478)
+    want = [side[source.part_names[p]] for p in source.face_part[source.embedding.triangle[iris]]]
+    got = [result.rig.part_names[p] for p in result.rig.face_part[result.rig.embedding.triangle[iris]]]
+    assert got == want
+    own = clone_rig(source, source, _points(source), _points(source)).rig
+    np.testing.assert_allclose(own.embedding.points(own.neutral, own.faces)[iris],
+                               source.embedding.points(source.neutral, source.faces)[iris], atol=1e-9)
+
+
 def test_multipart_teeth_follow_the_jaw_and_lashes_the_lids(multipart, source):
     from rig._parts import rigid_motions
     from tests.characters import UPPER_LIDS
