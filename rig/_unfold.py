@@ -21,8 +21,12 @@ folds too, the source's included, down to that share, again by no more than MOST
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import scipy.sparse as sp
+
+from rig._falloff import _edges
 
 #: Rounds of smoothing per shape, the step towards the neighbours' mean each takes, and
 #: the rounds after which the smoothed neighbourhood grows by a ring.
@@ -42,7 +46,7 @@ def _normals(X: np.ndarray, F: np.ndarray) -> np.ndarray:
 def turned_over(V: np.ndarray, F: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """Mask (m,) of the triangles of ``F`` whose normal turns by more than 90 degrees when
     ``V`` moves by ``delta`` (at weight 1)."""
-    return (_normals(V + delta, F) * _normals(V, F)).sum(axis=1) < 0
+    return _Surface(V, F).turned(delta)
 
 
 def near_source_folds(source_F: np.ndarray, folded: np.ndarray, triangle: np.ndarray) -> np.ndarray:
@@ -58,20 +62,29 @@ def near_source_folds(source_F: np.ndarray, folded: np.ndarray, triangle: np.nda
 
 
 class _Surface:
-    """Triangles ``F`` of the mesh ``V`` with what testing and smoothing their folds needs,
-    built once: the edge graph (``A``, ``degree``), each vertex's triangles (``incident``),
-    the normals at rest and each triangle's share of the area."""
+    """Triangles ``F`` of the mesh ``V`` with what testing and smoothing their folds needs:
+    the normals at rest and each triangle's share of the area, and, built when first
+    smoothed, the edge graph (``A``, ``degree``) and each vertex's triangles (``incident``)."""
 
     def __init__(self, V: np.ndarray, F: np.ndarray):
-        n, m = len(V), len(F)
         self.V, self.F = V, F
-        e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
-        self.A = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
-        self.degree = np.maximum(np.asarray(self.A.sum(axis=1)).ravel(), 1.0)
-        self.incident = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
         self.rest = _normals(V, F)
         area = np.linalg.norm(self.rest, axis=1)
         self.share = area / max(float(area.sum()), 1e-30)
+
+    @cached_property
+    def A(self) -> sp.csr_matrix:
+        e, n = _edges(self.F), len(self.V)
+        return sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+
+    @cached_property
+    def degree(self) -> np.ndarray:
+        return np.maximum(np.asarray(self.A.sum(axis=1)).ravel(), 1.0)
+
+    @cached_property
+    def incident(self) -> sp.csr_matrix:
+        m = len(self.F)
+        return sp.csr_matrix((np.ones(3 * m), (self.F.ravel(), np.repeat(np.arange(m), 3))), shape=(len(self.V), m))
 
     def turned(self, D: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
         """Mask of the triangles (all, or ``faces``) that turn over when the mesh moves by ``D``."""
