@@ -20,8 +20,11 @@ demo: setup
 test: setup
 	$(BIN)/python -m pytest
 
+# The project's own bytecode, compiled here: an editable install compiles none, and where
+# PYTHONDONTWRITEBYTECODE is set Python would compile every module at every command's start.
 setup: $(STAMP)
 	@PYTHON=$(PYTHON) bash scripts/system-deps.sh
+	@$(BIN)/python -m compileall -q physrig tracking rig render export pipeline > /dev/null
 	@$(BIN)/physrig assets
 
 # Reinstalled only when the project's metadata changes.
