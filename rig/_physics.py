@@ -29,24 +29,59 @@ class _Drive:
         self._w = self._R = self._t = None
 
     def __call__(self, weights: np.ndarray, pose: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        from scipy.spatial.transform import Rotation
-
         if self._w is None or not self.cutoff:
             self._w = [np.array(weights, dtype=np.float64)] * 2
-            self._R = [Rotation.from_matrix(pose[:3, :3])] * 2
+            self._R = [np.array(pose[:3, :3], dtype=np.float64)] * 2
             self._t = [np.array(pose[:3, 3], dtype=np.float64)] * 2
         else:
             a = 1.0 - np.exp(-2.0 * np.pi * self.cutoff * dt)
             b = 1.0 - np.exp(-2.0 * np.pi * self.translation_cutoff * dt)
-            targets = (weights, Rotation.from_matrix(pose[:3, :3]), pose[:3, 3])
+            targets = (weights, np.asarray(pose[:3, :3], dtype=np.float64), pose[:3, 3])
             for stage in range(2):
                 wt, Rt, tt = targets if stage == 0 else (self._w[0], self._R[0], self._t[0])
                 self._w[stage] = self._w[stage] + a * (wt - self._w[stage])
-                self._R[stage] = self._R[stage] * Rotation.from_rotvec(a * (self._R[stage].inv() * Rt).as_rotvec())
+                # A share a of the shortest turn to the target (along the geodesic).
+                self._R[stage] = self._R[stage] @ _exp(a * _log(self._R[stage].T @ Rt))
                 self._t[stage] = self._t[stage] + b * (tt - self._t[stage])
         smooth = np.eye(4)
-        smooth[:3, :3], smooth[:3, 3] = self._R[1].as_matrix(), self._t[1]
+        smooth[:3, :3], smooth[:3, 3] = self._R[1], self._t[1]
         return self._w[1], smooth
+
+
+# The drive's rotations, here rather than scipy's Rotation, which takes a tenth of a second
+# to import (at the first frame of a run) and costs more a frame; OpenCV's Rodrigues loses
+# turns under a microradian, where a converging low-pass lives.
+def _log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector (3,) of a rotation matrix, through its unit quaternion (Shepperd's
+    choice of the largest component: accurate at every angle, small ones and π included)."""
+    d = np.array([R[0, 0] + R[1, 1] + R[2, 2], R[0, 0], R[1, 1], R[2, 2]])
+    k = int(np.argmax(d))
+    if k == 0:
+        w = 0.5 * np.sqrt(1.0 + d[0])
+        v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (4.0 * w)
+    else:
+        i, j, m = k - 1, k % 3, (k + 1) % 3
+        v = np.empty(3)
+        v[i] = 0.5 * np.sqrt(max(1.0 + 2.0 * R[i, i] - d[0], 0.0))
+        v[j] = (R[j, i] + R[i, j]) / (4.0 * v[i])
+        v[m] = (R[m, i] + R[i, m]) / (4.0 * v[i])
+        w = (R[m, j] - R[j, m]) / (4.0 * v[i])
+    if w < 0:  # the shorter way round
+        w, v = -w, -v
+    n = float(np.linalg.norm(v))
+    return v * (2.0 / w if n < 1e-12 else 2.0 * np.arctan2(n, w) / n)
+
+
+def _exp(r: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a rotation vector (Rodrigues' formula, its series near 0)."""
+    theta2 = float(r @ r)
+    K = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    if theta2 < 1e-12:
+        s, c = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
+    else:
+        theta = np.sqrt(theta2)
+        s, c = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2
+    return np.eye(3) + s * K + c * (K @ K)
 
 
 class PhysicsLayer:

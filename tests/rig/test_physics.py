@@ -181,3 +181,60 @@ def test_painted_fixed_vertices_follow_the_animation_and_free_ones_move(layer_ri
     assert np.abs(painted[:, cheek] - still[:, cheek]).max() < 1e-12  # fixed: the animation exactly
     assert np.abs(base[:, edge] - still[:, edge]).max() < 1e-12  # held by default
     assert np.abs(painted[:, edge] - still[:, edge]).max() > 1e-6  # freed: it moves
+
+
+def test_the_drive_low_passes_a_turn_as_two_first_order_stages():
+    """The spring mesh's drive smooths the head's rotation: about one fixed axis, a turn
+    composed stage by stage must be the scalar two-stage low-pass of the angle (each stage
+    φ ← φ + a (target − φ), a = 1 − exp(−2π f dt)), whatever the axis and however far the
+    head turns; and it must stay a rotation."""
+    from rig._physics import _Drive
+
+    rng = np.random.default_rng(3)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+
+    def turn(angle):
+        P = np.eye(4)
+        P[:3, :3] = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+        return P
+
+    cutoff, dt = 2.0, 1 / FPS
+    drive = _Drive(cutoff)
+    a = 1 - np.exp(-2 * np.pi * cutoff * dt)
+    start, target = 0.3, 2.2  # radians: a turn of over 100 degrees, held
+    drive(np.zeros(3), turn(start), dt)
+    phi = [start, start]
+    for _ in range(60):
+        _, smooth = drive(np.zeros(3), turn(target), dt)
+        phi[0] += a * (target - phi[0])
+        phi[1] += a * (phi[0] - phi[1])
+        R = smooth[:3, :3]
+        assert np.abs(R - turn(phi[1])[:3, :3]).max() < 1e-9
+        assert np.abs(R.T @ R - np.eye(3)).max() < 1e-9
+
+
+def test_the_drive_steps_each_stage_along_the_geodesic_to_its_target():
+    """Turning about axes that change, each stage of the drive moves a share ``a`` of the
+    way along the shortest rotation to its target: scipy's spherical interpolation (Slerp)
+    of the two, at ``a``."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from rig._physics import _Drive
+
+    rng = np.random.default_rng(4)
+    cutoff, dt = 2.0, 1 / FPS
+    a = 1 - np.exp(-2 * np.pi * cutoff * dt)
+    drive = _Drive(cutoff)
+    poses = [np.eye(4) for _ in range(40)]
+    for P in poses:
+        P[:3, :3] = Rotation.from_rotvec(rng.normal(size=3) * 0.7).as_matrix()
+    drive(np.zeros(3), poses[0], dt)
+    stages = [Rotation.from_matrix(poses[0][:3, :3])] * 2
+    for P in poses[1:]:
+        _, smooth = drive(np.zeros(3), P, dt)
+        for k, target in enumerate((Rotation.from_matrix(P[:3, :3]), None)):
+            target = target if target is not None else stages[0]
+            stages[k] = Slerp([0, 1], Rotation.concatenate([stages[k], target]))(a)
+        assert np.abs(smooth[:3, :3] - stages[1].as_matrix()).max() < 1e-9
