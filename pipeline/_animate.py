@@ -14,6 +14,7 @@ run with another β or stiffness tracks nothing again.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import time
@@ -168,7 +169,7 @@ class AnimateRun:
                 check_writable(path, what)
 
     def _prepare(self, child) -> None:
-        """Probe the video, load the rigs and the physics, start the picture end (``child``,
+        """Probe the video, load the rigs, read a physics file, start the picture end (``child``,
         None when sequential) and find what the cache holds."""
         from physrig.io import partial_path
         from physrig.paths import cache_home, face_models_fingerprint
@@ -212,16 +213,20 @@ class AnimateRun:
                                 face_paint(ch))
         if child is not None:
             child.start(self.spec)
+        # The spring mesh (its tetrahedra and factored system) is built by the simulate stage,
+        # in its own thread while the video is tracked; a physics file is read here, so that
+        # a bad one is refused before any work.
         with _stage("simulate"):
             if c.physics_file is not None:  # the tissue and maps painted in physrig studio
                 from rig import read_physics
 
                 s = read_physics(c.physics_file, ch.n_vertices)
-                self.physics = PhysicsLayer(ch, s.beta, s.stiffness, s.damping, s.density, s.thickness, c.physics,
-                                            s.frequency, s.damping_ratio, fixed=s.fixed, free=s.free)
+                self.build_physics = functools.partial(
+                    PhysicsLayer, ch, s.beta, s.stiffness, s.damping, s.density, s.thickness, c.physics, s.frequency,
+                    s.damping_ratio, fixed=s.fixed, free=s.free)
             else:
-                self.physics = PhysicsLayer(ch, c.beta, c.stiffness, c.damping, c.density, c.thickness, c.physics,
-                                            c.frequency, c.damping_ratio)
+                self.build_physics = functools.partial(PhysicsLayer, ch, c.beta, c.stiffness, c.damping, c.density,
+                                                       c.thickness, c.physics, c.frequency, c.damping_ratio)
         self.timings["setup_s"] = time.perf_counter() - clock
 
         # The track and the solve, from the cache when this video was seen with these settings.
@@ -249,10 +254,11 @@ class AnimateRun:
         self.track = Track(self.tracker_options, self.cache, self.track_key, self.cached_track, L, self.panel,
                            self.scale)
         self.solve = Solve(self.solver, self.cached_solve, L, self.video)
+        self.simulate = Simulate(self.build_physics, self.character.neutral, self.fps)
         picture = local_picture(self.spec, self.scale) if child is None else remote_picture(child, self.scale)
         stages = [Stage.of("decode", Decode(self.video, self.start, self.config.end)), Stage.of("track", self.track),
                   Stage.of("solve", self.solve),
-                  Stage.of("simulate", Simulate(self.physics, self.character.neutral, self.fps))] + picture
+                  Stage.of("simulate", self.simulate)] + picture
         # The solve holds its warm-up's frames back (seconds of them) while it estimates the
         # focal length and calibrates: a queue that deep lets the tracker run on meanwhile.
         warmup_frames = min(int(math.ceil(self.fps * self.solver.until)) + 1, 150)
@@ -309,6 +315,7 @@ class AnimateRun:
         finally:
             if progress is not None:
                 progress.stop()
+        self.physics = self.simulate.physics
         frames = pipeline.stats["encode"].items
         if frames == 0:
             raise InputNotFoundError(f"no frames of {self.video} between {self.start} s and {self.config.end} s")

@@ -208,12 +208,17 @@ class Solve:
 
 
 class Simulate:
-    """The character's output surface per frame (:class:`rig.PhysicsLayer`); a frame with no
+    """The character's output surface per frame (:class:`rig.PhysicsLayer`, made by ``build()``
+    when the stage's thread starts: beside the tracking, not before it); a frame with no
     face shows the neutral and restarts the simulation at rest."""
 
-    def __init__(self, physics, neutral: np.ndarray, fps: float):
-        self.physics, self.neutral, self.fps = physics, neutral, fps
+    def __init__(self, build, neutral: np.ndarray, fps: float):
+        self.build, self.neutral, self.fps = build, neutral, fps
+        self.physics = None
         self._last: float | None = None
+
+    def setup(self) -> None:
+        self.physics = self.build()
 
     def work(self, item: Frame):
         if item.weights is None:
