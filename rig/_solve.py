@@ -77,50 +77,81 @@ def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, h
     a scan over vertical fields of view of 15-90 degrees, then parabolic interpolation in
     log f to about 1% (golden sections where the scan's best is at its end).
 
-    Six frames are fitted at each focal length. Only the first scan point fits them from
-    EPnP; every later evaluation starts each frame from its fit at the nearest focal
-    length already tried, the translation scaled by the focal ratio (a longer lens sees
-    the same picture from proportionally farther), and takes three Gauss-Newton steps.
+    Six frames are fitted at each focal length (:func:`focal_sample`). Only the first scan
+    point fits them from EPnP; every later evaluation starts each frame from its fit at the
+    nearest focal length already tried, the translation scaled by the focal ratio (a longer
+    lens sees the same picture from proportionally farther), and takes three Gauss-Newton
+    steps. (:class:`FocalScan` does the same work a frame at a time.)
     """
-    sample = frames[np.linspace(0, len(frames) - 1, min(6, len(frames))).astype(int)]
-    fitter = SubspaceFitter(rig, intrinsics(1.0, width, height), FitOptions(temporal=0.0))
-    tried: dict[float, list] = {}  # log f -> the sample's fits
+    return FocalScan(rig, width, height).estimate(landmarks, frames)
 
-    def cost(log_f):
-        fitter.K = intrinsics(math.exp(log_f), width, height)  # the rig's precomputation is kept
-        near = min(tried, key=lambda v: abs(v - log_f)) if tried else None
-        fits = []
-        for j, k in enumerate(sample):
-            if near is None:
-                fitter.reset()
-                fits.append(fitter.fit(landmarks[k]))
+
+def focal_sample(count: int) -> np.ndarray:
+    """Which of ``count`` frames :func:`estimate_focal` fits: six spread evenly, the first and
+    the last among them (positions into the frames given)."""
+    return np.linspace(0, count - 1, min(6, count)).astype(int)
+
+
+class FocalScan:
+    """:func:`estimate_focal` in two parts: :meth:`scan` fits one frame at every scan point
+    (a frame's scan needs no other frame, so a streaming solve scans each sample frame as it
+    arrives), :meth:`estimate` scans what is missing and refines over the sample."""
+
+    def __init__(self, rig, width: int, height: int):
+        self.size = (width, height)
+        self.fitter = SubspaceFitter(rig, intrinsics(1.0, width, height), FitOptions(temporal=0.0))
+        fovs = np.radians(np.linspace(15, 90, 9))
+        self.logs = np.log(0.5 * height / np.tan(fovs / 2))[::-1]  # log f rising
+        self.scans: dict[int, list] = {}  # frame key -> its fits at self.logs
+
+    def _fit(self, landmarks: np.ndarray, log_f: float, start=None, from_log: float | None = None):
+        self.fitter.K = intrinsics(math.exp(log_f), *self.size)  # the rig's precomputation is kept
+        if start is None:
+            self.fitter.reset()
+            return self.fitter.fit(landmarks)
+        start = FrameFit(start.weights, start.R, start.t * math.exp(log_f - from_log), start.residual)
+        return self.fitter.fit(landmarks, start=start, steps=3)
+
+    def scan(self, key: int, landmarks: np.ndarray) -> None:
+        """Fit the frame ``key`` at every scan point, each from the one before."""
+        fits = [self._fit(landmarks, self.logs[0])]
+        for i in range(1, len(self.logs)):
+            fits.append(self._fit(landmarks, self.logs[i], fits[-1], self.logs[i - 1]))
+        self.scans[key] = fits
+
+    def estimate(self, landmarks: np.ndarray, frames: np.ndarray) -> float:
+        """The focal length from the sample of ``frames`` (indices into ``landmarks``, also the
+        keys :meth:`scan` was given)."""
+        sample = frames[focal_sample(len(frames))]
+        for k in sample:
+            if int(k) not in self.scans:
+                self.scan(int(k), landmarks[k])
+        tried = {v: [self.scans[int(k)][i] for k in sample] for i, v in enumerate(self.logs)}  # log f -> fits
+
+        def cost(log_f):
+            near = min(tried, key=lambda v: abs(v - log_f))
+            tried[log_f] = [self._fit(landmarks[k], log_f, s, near) for k, s in zip(sample, tried[near])]
+            return sum(f.residual ** 2 for f in tried[log_f])
+
+        logs = self.logs
+        costs = [sum(f.residual ** 2 for f in tried[v]) for v in logs]
+        i = int(np.argmin(costs))
+        if 0 < i < len(logs) - 1:
+            return float(math.exp(_parabolic_minimum(cost, logs[i - 1:i + 2], costs[i - 1:i + 2], 0.01)))
+        a, b = logs[max(i - 1, 0)], logs[min(i + 1, len(logs) - 1)]  # the scan's end: golden sections
+        g = (math.sqrt(5) - 1) / 2
+        c, d = b - g * (b - a), a + g * (b - a)
+        fc, fd = cost(c), cost(d)
+        while b - a > 0.01:
+            if fc < fd:
+                b, d, fd = d, c, fc
+                c = b - g * (b - a)
+                fc = cost(c)
             else:
-                s = tried[near][j]
-                start = FrameFit(s.weights, s.R, s.t * math.exp(log_f - near), s.residual)
-                fits.append(fitter.fit(landmarks[k], start=start, steps=3))
-        tried[log_f] = fits
-        return sum(f.residual ** 2 for f in fits)
-
-    fovs = np.radians(np.linspace(15, 90, 9))
-    logs = np.log(0.5 * height / np.tan(fovs / 2))[::-1]  # log f rising
-    costs = [cost(v) for v in logs]
-    i = int(np.argmin(costs))
-    if 0 < i < len(logs) - 1:
-        return float(math.exp(_parabolic_minimum(cost, logs[i - 1:i + 2], costs[i - 1:i + 2], 0.01)))
-    a, b = logs[max(i - 1, 0)], logs[min(i + 1, len(logs) - 1)]  # the scan's end: golden sections
-    g = (math.sqrt(5) - 1) / 2
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = cost(c), cost(d)
-    while b - a > 0.01:
-        if fc < fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = cost(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = cost(d)
-    return float(math.exp((a + b) / 2))
+                a, c, fc = c, d, fd
+                d = a + g * (b - a)
+                fd = cost(d)
+        return float(math.exp((a + b) / 2))
 
 
 def _parabolic_minimum(cost, xs, fs, tol: float) -> float:
@@ -329,6 +360,7 @@ class OnlineSolver:
         self.calibration_frames = np.zeros(0, dtype=np.int64)
         self._held: list[tuple[int, float, np.ndarray, np.ndarray | None]] = []
         self._rest_scores: np.ndarray | None = None  # each shape's score on the neutral frames
+        self._scan: FocalScan | None = None  # the focal length's scan of the warm-up so far
 
     @staticmethod
     def _present(landmarks: np.ndarray) -> bool:
@@ -348,12 +380,32 @@ class OnlineSolver:
             faces = sum(self._present(l) for _, _, l, _ in self._held)
             if (timestamp >= self.until and faces >= 6) or timestamp >= self.until + self.MAX_WAIT:
                 return self._start()
+            self._scan_ahead()
             return []
         return [(index, self._fit(landmarks, scores))]
 
     def finish(self) -> list[tuple[int, object]]:
         """The frames still held (a clip shorter than the warm-up)."""
         return self._start() if self.fitter is None and self._held else []
+
+    def _scan_ahead(self) -> None:
+        """Scan the focal length on the newest held frame now if it will be in the warm-up's
+        sample (:func:`focal_sample`), so that the start has only the refinement left: the
+        warm-up ends at the first frame at or past ``until``, which the frame step so far
+        foretells. (A wrong guess, where faces are missing or frames come unevenly, is only
+        scanned in vain; the start scans what the sample really holds.)"""
+        if self.focal is not None or len(self._held) < 2:
+            return
+        first, step = self._held[0][1], self._held[1][1] - self._held[0][1]
+        if not step > 0:
+            return
+        sample = focal_sample(int(math.ceil((self.until - first) / step - 1e-6)) + 1)
+        for position in (0, 1) if len(self._held) == 2 else (len(self._held) - 1,):
+            landmarks = self._held[position][2]
+            if position in sample and self._present(landmarks):
+                if self._scan is None:
+                    self._scan = FocalScan(self.rig, *self.size)
+                self._scan.scan(position, landmarks)
 
     def _fit(self, landmarks, scores=None):
         if not self._present(landmarks):
@@ -370,7 +422,9 @@ class OnlineSolver:
         present = np.flatnonzero([self._present(l) for l in landmarks])
         width, height = self.size
         if self.focal is None:
-            self.focal = estimate_focal(self.rig, landmarks, present, width, height) if len(present) else 1.2 * width
+            scan = self._scan or FocalScan(self.rig, width, height)
+            self.focal = scan.estimate(landmarks, present) if len(present) else 1.2 * width
+            self._scan = None
         self.K = intrinsics(self.focal, width, height)
         options = self.options or FitOptions()
         if self.calibrate_actor and len(present):

@@ -143,6 +143,29 @@ def test_focal_length_is_estimated_from_the_landmarks(chain, rig):
     assert abs(estimate_focal(rig, tracked, frames, w, h) / f_true - 1) <= 0.25
 
 
+def test_the_streaming_solve_estimates_the_focal_length_of_its_warm_up(chain, rig):
+    # OnlineSolver scans its sample frames as they arrive, foretelling which they are from
+    # the frame step. Its focal length must be exactly the one-shot estimate over the frames
+    # it held, whether the guess holds (every frame has a face) or fails (faces missing at
+    # the start shift the sample: those frames are scanned at the warm-up's end).
+    from rig import OnlineSolver, estimate_focal
+
+    d, truth = chain
+    w, h = (int(v) for v in truth["frame_size"])
+    track = load_track(d / "track.npz")
+    landmarks = track.landmarks.astype(np.float64)
+    for missing in (0, 7):
+        solver = OnlineSolver(rig, (w, h), calibrate_actor=False)
+        held = 0
+        for k, (t, l) in enumerate(zip(track.timestamps, landmarks)):
+            held += 1
+            if solver.push(k, float(t), np.full_like(l, np.nan) if k < missing else l):
+                break
+        assert held == 61  # two seconds at 30 fps, and the frame that ends them
+        present = np.arange(missing, held)
+        assert solver.focal == estimate_focal(rig, landmarks[:held], present, w, h)
+
+
 def test_parabolic_minimum_finds_a_smooth_minimum_in_few_evaluations():
     # The focal length's refinement: a smooth, asymmetric bowl bracketed by a coarse scan,
     # its minimum at 0.3 found to the tolerance (0.01) in at most 6 evaluations (golden
