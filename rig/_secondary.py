@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from physrig import UsageError
+from physrig import TetrahedralizationError, UsageError
 from rig._mesh import boundary_loops
 from rig._integrator import SpringIntegrator, substeps_for
 from rig._modes import tune
@@ -137,6 +137,10 @@ class SecondaryMotion:
         if boundary is None:
             boundary = face_boundary(mesh, F, flat=flat, shapes=shapes)
         paint_boundary(mesh, boundary, fixed, free)
+        if np.all(boundary):
+            raise TetrahedralizationError(
+                f"a shell {thickness:g} m thick holds every node of its {len(mesh.X)} (none is left free to move: "
+                "the surface is too small or too folded for it); use a thinner --thickness")
         model = build_spring_model(mesh, density, 1.0 if stiffness is None else stiffness,
                                    0.0 if damping is None else damping, boundary, kind=kind)
         if weights == "fem":

@@ -225,6 +225,9 @@ def _cases() -> list[Case]:
     c += [
         Case("animate-end-before-start", ["animate", "clip.mp4", "--start", "1", "--end", "0.5", "-o", "out/a.mp4"],
              "must be after --start"),
+        # A shell thicker than the face leaves no tissue free to move (its frequency would be NaN).
+        Case("animate-thickness-whole-head", ["animate", "clip.mp4", "--thickness", "0.2", "-o", "out/a.mp4"],
+             "none is left free to move.*thinner --thickness"),
         Case("preview-unknown-expression", PREVIEW[:1] + ["--expressions", "smirk", "--seconds", "0.1", "-o",
                                                           "out/p.mp4"], "unknown expression 'smirk'"),
         Case("assets-wheels-missing", ["assets", "--force", "--wheels", "/nonexistent"], "not a folder"),
