@@ -279,23 +279,26 @@ class AnimateRun:
 
         ``progress``: a :class:`pipeline._progress.StageProgress` (or None for none).
         """
-        from threadpoolctl import threadpool_limits
-
-        from export import write_report
         from pipeline._present import PresenterProcess
-        from pipeline._stages import StageError, named_error
 
-        self._check()
-        # The picture end's process starts first: its imports (most of a second) come up while
-        # the video is probed, the character loaded and the tracker started; it gets its spec then.
+        # The picture end's process starts first, before this one's own heavy imports: its
+        # imports (most of a second) come up while the outputs are checked, the video probed,
+        # the character loaded and the tracker started; it gets its spec then.
         child = None if self.sequential else PresenterProcess()
         try:  # until the pipeline owns the child (its encode stage closes it), a failure here aborts it
+            self._check()
             self._prepare(child)
             pipeline = self._pipeline(child, progress)
         except BaseException:
             if child is not None:
                 child.close(keep=False)
             raise
+
+        from threadpoolctl import threadpool_limits
+
+        from export import write_report
+        from pipeline._stages import StageError, named_error
+
         if child is not None:
             child.stop = pipeline.stopping  # a stage waiting on the child gives up when the pipeline stops
         if progress is not None:

@@ -202,10 +202,9 @@ def _child(conn, panels_fd: int, parent: int) -> None:
         spec = conn.recv()
     except (EOFError, OSError):
         return
-    finally:
-        preload.join()
-    if isinstance(spec, str):  # "abort": the parent failed before it had a spec to send
+    if isinstance(spec, str):  # "abort": the parent failed before it had a spec to send (exit at once)
         return
+    preload.join()
     presenter = Presenter(spec)
     slots = None
     if spec.panel_shape is not None:  # the parent sends the number of panel slots next
@@ -313,6 +312,7 @@ class PresenterProcess:
         #: The child's peak resident memory (MB) and CPU seconds, once it has closed.
         self.usage = {"peak_mb": math.nan, "cpu_s": math.nan}
         self._ready = False
+        self._spec_sent = False
         self._closed = False
 
     def start(self, spec: PresentSpec) -> None:
@@ -321,6 +321,7 @@ class PresenterProcess:
             if spec.panel_shape is not None:
                 self._panels = _Slots(self._panels_fd, spec.panel_shape, self._depth, create=True)
             self._conn.send(spec)
+            self._spec_sent = True
             if self._panels is not None:
                 self._conn.send(self._panels.count)
         except OSError as exc:
@@ -394,6 +395,8 @@ class PresenterProcess:
         if self._closed:
             return
         self._closed = True
+        if not self._spec_sent:  # still starting up, nothing written: no need to wait for its imports
+            self._process.kill()
         try:
             self._conn.send(None if keep else "abort")
             if keep:
