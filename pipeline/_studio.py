@@ -100,25 +100,12 @@ def video_motion(path: Path, character, seconds: float):
     from physrig.axes import CV_TO_GL
     from pipeline._embed import default_embedded_rig
     from rig import solve_track
-    from tracking import FaceTracker, FaceTrackerOptions, Track, VideoSource
-    from tracking import SCORE_NAMES
+    from tracking import VideoSource, track_video
 
-    pts, scores, times = [], [], []
-    with VideoSource(path) as video, FaceTracker(FaceTrackerOptions()) as tracker:
-        for frame in video:
-            if frame.time > seconds:
-                break
-            result = tracker.detect_for_video(frame.rgb, frame.time * 1000.0 + 1e-3 * frame.index)
-            pts.append(np.full((478, 2), np.nan) if result.landmarks is None else result.landmarks)
-            scores.append(np.full(len(SCORE_NAMES), np.nan) if result.scores is None else result.scores)
-            times.append(frame.time)
-            size = video.size
+    track = track_video(path, allow_empty=True, seconds=seconds)
+    times = track.timestamps
+    with VideoSource(path) as video:
         fps = video.fps
-    if not times:
-        raise UsageError(f"{path} has no frames in its first {seconds:g} s")
-    lm = np.asarray(pts, np.float32)
-    track = Track(lm, lm, np.ones(len(lm), np.float32), np.asarray(times), tuple(size), str(path),
-                  np.asarray(scores, np.float32))
     source = default_embedded_rig()
     perf = solve_track(track, source)
     W = np.zeros((len(times), len(character.names)))

@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from physrig import NoFaceError, RigFormatError
+from physrig import InputNotFoundError, NoFaceError, RigFormatError
 from physrig.files import read_npz, require
 from physrig.io import atomic_output
 from tracking._blendshapes import NAMES as SCORE_NAMES
@@ -137,7 +137,8 @@ def load_track(path: str | Path) -> Track:
 
 
 def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptions(), allow_empty: bool = False,
-                on_frame: Callable[[int, "object", "object"], None] | None = None) -> Track:
+                on_frame: Callable[[int, "object", "object"], None] | None = None,
+                seconds: float | None = None) -> Track:
     """Track the face through a video (or image folder), streaming its frames.
 
     Parameters
@@ -146,12 +147,21 @@ def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptio
         Called as ``on_frame(index, frame, result)`` after each frame (progress, overlays).
     allow_empty : bool
         Return a track with no face instead of raising :class:`NoFaceError`.
+    seconds : float, optional
+        Only the frames of the first ``seconds`` (None: all of them).
+
+    Raises
+    ------
+    InputNotFoundError
+        If no frame lies within ``seconds``.
     """
     pts, raw, presence, times, scores = [], [], [], [], []
     size = None
     with VideoSource(path) as video, FaceTracker(options) as tracker:
         last_ms = -np.inf
         for frame in video:
+            if seconds is not None and frame.time > seconds:
+                break
             ms = frame.time * 1000.0
             if ms <= last_ms:  # a repeated or out-of-order timestamp: keep order, nudge forward
                 ms = last_ms + 1e-3
@@ -166,6 +176,8 @@ def track_video(path: str | Path, options: FaceTrackerOptions = FaceTrackerOptio
             size = video.size
             if on_frame is not None:
                 on_frame(frame.index, frame, result)
+    if size is None:
+        raise InputNotFoundError(f"{path} has no frames" + (f" in its first {seconds:g} s" if seconds is not None else ""))
     track = Track(np.asarray(pts, np.float32), np.asarray(raw, np.float32), np.asarray(presence, np.float32),
                   np.asarray(times, np.float64), tuple(size), str(path), np.asarray(scores, np.float32).reshape(-1, len(SCORE_NAMES)))
     if not track.present.any() and not allow_empty:
