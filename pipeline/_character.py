@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig import InputNotFoundError, MeshFormatError, __version__
+from physrig import InputNotFoundError, MeshFormatError, PhysrigError, __version__
 from pipeline._cache import StageCache, cache_key, hash_file
 
 #: The characters named rather than given as a file.
@@ -91,9 +91,14 @@ def load_character(spec: str | None, source, cache: StageCache, options=None):
                     "parts by role", "and its triangles", "lids that meet", "folds down to the source's",
                     "inner lips on their lips", "irises on the eyes")
     hit = cache.load("clone", key)
-    if hit is not None and _whole(hit, target.n_vertices):
-        return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]], faces=hit["faces"],
-                       face_part=hit["face_part"], embedding=LandmarkEmbedding.from_arrays(hit))
+    if hit is not None:
+        try:  # the rig's own checks: an entry damaged but readable is made again, not trusted
+            if _whole(hit, target.n_vertices):
+                return replace(target, deltas=hit["deltas"], names=[str(n) for n in hit["names"]], faces=hit["faces"],
+                               face_part=hit["face_part"], embedding=LandmarkEmbedding.from_arrays(hit))
+        except (PhysrigError, KeyError, TypeError, ValueError):
+            pass
+        cache.status["clone"] = "damaged, rebuilt"
     src, tgt, _, landmarks = auto_correspondences(source, target)
     rig = clone_rig(source, target, src, tgt, options, landmarks).rig
     cache.save("clone", key, deltas=rig.deltas, names=np.asarray(rig.names), faces=rig.faces, face_part=rig.face_part,
