@@ -141,7 +141,6 @@ class Studio:
             self.settings = PhysicsSettings(n)
         self.token = secrets.token_urlsafe(18)
         self.port = config.port
-        self._generation = 0
 
     # ------------------------------------------------------------------ what the page gets
 
@@ -216,9 +215,10 @@ class Studio:
 
     # ------------------------------------------------------------------ the preview
 
-    def simulate(self, data: dict, send_frame, generation: int) -> int:
+    def simulate(self, data: dict, send_frame, stop) -> int:
         """Run the simulation the page asked for, calling ``send_frame(positions float32 bytes)``
-        a frame; stops early when a newer preview was asked for. Returns the frames sent."""
+        a frame; stops early once ``stop`` (a ``threading.Event``: that page asked for a newer
+        preview, or went away) is set. Returns the frames sent."""
         from rig import PhysicsLayer, settings_from_json
 
         s = settings_from_json(data.get("settings"))
@@ -239,7 +239,7 @@ class Studio:
                              s.damping_ratio, fixed=s.fixed, free=s.free)
         sent = 0
         for k in range(len(W)):
-            if generation != self._generation:
+            if stop.is_set():
                 break
             M, _ = layer.step(W[k], pose[k], 1.0 / fps)
             send_frame((M @ pose[k][:3, :3].T).astype(np.float32).tobytes())

@@ -135,9 +135,10 @@ def build_app(studio: Studio):
         return JSONResponse({"settings": settings})
 
     async def socket(ws):
+        # Each page stops only its own previews: a newer one it asks for, or its going away.
         await ws.accept()
         loop = asyncio.get_running_loop()
-        task = None
+        task, stop = None, threading.Event()
         try:
             while True:
                 text = await ws.receive_text()
@@ -150,26 +151,27 @@ def build_app(studio: Studio):
                     await ws.send_json({"type": "error", "message": "not JSON"})
                     continue
                 if task is not None:
-                    studio._generation += 1  # the running preview stops at its next frame
+                    stop.set()  # the running preview stops at its next frame
                     await task
-                task = asyncio.create_task(_preview(ws, loop, data))
+                stop = threading.Event()
+                task = asyncio.create_task(_preview(ws, loop, data, stop))
         except Exception:  # the page went away
-            studio._generation += 1
+            stop.set()
             if task is not None:
                 await asyncio.gather(task, return_exceptions=True)
 
-    async def _preview(ws, loop, data):
+    async def _preview(ws, loop, data, stop):
         if not isinstance(data, dict):
             return await ws.send_json({"type": "error", "message": "expected {\"type\": \"preview\", ...}"})
-        generation, ident = studio._generation, data.get("id") if isinstance(data, dict) else None
+        ident = data.get("id")
         await ws.send_json({"type": "start", "id": ident, "vertices": studio.rig.n_vertices})
 
         def send_frame(payload: bytes):
             asyncio.run_coroutine_threadsafe(ws.send_bytes(payload), loop).result()
 
         try:
-            frames = await asyncio.to_thread(studio.simulate, data, send_frame, generation)
-            done = "done" if generation == studio._generation else "cancelled"  # a newer preview took over
+            frames = await asyncio.to_thread(studio.simulate, data, send_frame, stop)
+            done = "cancelled" if stop.is_set() else "done"  # a newer preview took over
             await ws.send_json({"type": done, "id": ident, "frames": frames})
         except PhysrigError as exc:
             await ws.send_json({"type": "error", "id": ident, "message": str(exc)})

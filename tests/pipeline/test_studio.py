@@ -86,6 +86,33 @@ def test_the_websocket_needs_the_token(served):
     assert info.value.code == 1008
 
 
+def _preview_end(ws) -> tuple[int, dict]:
+    """The frames a page's running preview still sends, and its closing message."""
+    frames = 0
+    while (message := ws.receive()).get("text") is None:
+        frames += 1
+    return frames, json.loads(message["text"])
+
+
+def test_one_page_going_away_stops_only_its_own_preview(served):
+    # Two pages of one studio: the second previews briefly and is closed while the first's
+    # long preview runs. The first must still run to its end, every frame sent.
+    studio, url, root = served
+    client = _client(studio)
+    settings = {"physrig": "physics", "version": 1, "vertices": studio.rig.n_vertices}
+    ws = f"ws://127.0.0.1:{studio.port}/ws?token={studio.token}"
+    with client.websocket_connect(ws) as first:
+        first.send_json({"type": "preview", "id": 1, "settings": settings, "motion": "turn", "seconds": 10.0})
+        assert first.receive_json()["type"] == "start"
+        first.receive_bytes()  # it is running
+        with client.websocket_connect(ws) as second:
+            second.send_json({"type": "preview", "id": 2, "settings": settings, "motion": "turn", "seconds": 0.2})
+            assert second.receive_json()["type"] == "start"
+            assert _preview_end(second) == (6, {"type": "done", "id": 2, "frames": 6})
+        frames, end = _preview_end(first)
+    assert end == {"type": "done", "id": 1, "frames": 300} and frames + 1 == 300, (end, frames)
+
+
 @pytest.fixture(scope="module")
 def browser():
     from playwright.sync_api import sync_playwright
