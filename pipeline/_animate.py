@@ -318,7 +318,6 @@ class AnimateRun:
         finally:
             if progress is not None:
                 progress.stop()
-        self.physics = self.simulate.physics
         frames = pipeline.stats["encode"].items
         if frames == 0:
             raise InputNotFoundError(f"no frames of {self.video} between {self.start} s and {self.config.end} s")
@@ -359,6 +358,7 @@ class AnimateRun:
         from physrig.usage import usage
 
         c = self.config
+        physics = self.simulate.physics
         wall = time.perf_counter() - self.started
         stages, busy_total = {}, 0.0
         for name, st in pipeline.stats.items():
@@ -398,11 +398,11 @@ class AnimateRun:
                 "network_prior": float(self.solver.options.learned),  # ν of the learned prior (0: off)
             },
             "no_face_frames": _ranges([int(k) for k in np.flatnonzero(~present)]),
-            "physics": {"on": c.physics, "repaired_tetrahedra": self.physics.repaired,
+            "physics": {"on": c.physics, "repaired_tetrahedra": physics.repaired,
                         "file": None if c.physics_file is None else str(c.physics_file),
                         "beta": str(c.beta) if isinstance(c.beta, Path) else c.beta,
-                        **self.physics.summary(), "density": c.density,
-                        "thickness": self.physics.thickness, "triangles_left_out": self.physics.left_out},
+                        **physics.summary(), "density": c.density,
+                        "thickness": physics.thickness, "triangles_left_out": physics.left_out},
             "character": c.character or "default",
             "outputs": {k: str(v) for k, v in (("video", c.output), ("csv", c.csv), ("glb", c.glb),
                                                ("pc2", c.pc2)) if v is not None},
