@@ -49,11 +49,11 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
 
     ``responses``: also measure how the tracker's landmarks slide with the view (renders
     of the neutral from the GRID_YAW x GRID_PITCH directions) and move with each
-    blendshape (a frontal render of each at weight 1): the embedding's ``view_offsets``
-    and ``motion``; and how the blendshape network reads the neutral and each shape
-    (the same frontal renders): ``score_response``. Each tracked landmark is lifted onto
-    its camera ray at the depth of its surface point; the offsets are the lifted points
-    less the surface points, rig space.
+    blendshape (renders of each at weight 1 from the MOTION_VIEWS, triangulated): the
+    embedding's ``view_offsets`` and ``motion``; and how the blendshape network reads the
+    neutral and each shape (the frontal renders): ``score_response``. For the offsets,
+    each tracked landmark is lifted onto its camera ray at the depth of its surface point;
+    they are the lifted points less the surface points, rig space.
 
     Raises
     ------
@@ -157,12 +157,15 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
     base = embedding.points(rig.neutral, rig.faces)
     keep = embedding.mask[:, None]
     table = np.full((len(GRID_YAW), len(GRID_PITCH)) + base.shape, np.nan)
+    resting = {}  # the tracked neutral (L, 2) from each of MOTION_VIEWS
     for i, yaw in enumerate(GRID_YAW):
         for j, pitch in enumerate(GRID_PITCH):
             pose = view_pose(-yaw, pitch)  # turns the rig so that the camera sees it from (yaw, pitch)
             points = track(renderer.render(rig.neutral, pose))
             if points is not None:
                 table[i, j] = np.where(keep, _lift(renderer, pose, base, points) - base, 0.0)
+                if (yaw, pitch) in MOTION_VIEWS:
+                    resting[yaw, pitch] = points
     seen = np.isfinite(table[:, :, 0, 0])
     front = GRID_YAW.index(0.0), GRID_PITCH.index(0.0)
     if not seen[front]:
@@ -172,7 +175,6 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
         ni, nj = cells[np.argmin(np.abs(cells - (i, j)).sum(axis=1))]
         table[i, j] = table[ni, nj]
     motion = embedding.surface_motion(rig.deltas, rig.faces)
-    rest = base + table[front]  # the frontal neutral, as tracked
     K = len(rig.deltas)
     response = np.full((2, K), np.nan)  # the network's score of each shape: at rest, at weight 1
 
@@ -182,21 +184,52 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
         return scores_for(rig.names, network.run(points))[k]
 
     response[0] = read(track(renderer.render(rig.neutral, np.eye(4))))
+    views = [(view, view_pose(-view[0], view[1])) for view in MOTION_VIEWS if view in resting]
+    # Each landmark's pixels per metre of rig-space motion, in each view (L, 2, 3).
+    jacobians = [_projection_jacobian(renderer, pose, base) for _, pose in views]
     for k in range(K):
-        w = np.zeros(K)
-        w[k] = 1.0
-        V = rig.evaluate(w)
-        points = track(renderer.render(V, np.eye(4)))
-        response[1, k] = read(points, k)
-        if points is not None:  # the image-plane motion the tracker saw; depth from the surface
-            moved = _lift(renderer, np.eye(4), embedding.points(V, rig.faces), points) - rest
-            motion[:, :2, k] = np.where(keep, moved[:, :2], motion[:, :2, k])
+        V = rig.evaluate(np.eye(K)[k])
+        tracked = []
+        for (view, pose), J in zip(views, jacobians):
+            points = track(renderer.render(V, pose))
+            if view == (0.0, 0.0):
+                response[1, k] = read(points, k)
+            if points is not None:
+                tracked.append((J, points - resting[view]))
+        if tracked:
+            motion[:, :, k] = np.where(keep, _triangulate(tracked, motion[:, :, k]), motion[:, :, k])
     return replace(embedding, view_yaw=np.array(GRID_YAW), view_pitch=np.array(GRID_PITCH),
                    view_offsets=table, motion=motion, score_response=None if network is None else response)
 
 
+#: The views (yaw, pitch in degrees, of GRID_YAW x GRID_PITCH) from which the tracker's
+#: motion under each shape is measured: the frontal one gives it across the image, the
+#: turned ones its depth.
+MOTION_VIEWS = ((0.0, 0.0), (20.0, 0.0), (-20.0, 0.0), (0.0, 15.0), (0.0, -15.0))
+
+
+def _projection_jacobian(renderer, pose: np.ndarray, points: np.ndarray, step: float = 1e-4) -> np.ndarray:
+    """d(pixel)/d(rig point) (L, 2, 3) of rig ``points`` (L, 3) rendered at world-from-rig ``pose``."""
+    def pixels(P):
+        return renderer.camera.project(P @ pose[:3, :3].T + pose[:3, 3])[0]
+
+    u = pixels(points)
+    return np.stack([(pixels(points + step * e) - u) / step for e in np.eye(3)], axis=2)
+
+
+def _triangulate(views, surface: np.ndarray) -> np.ndarray:
+    """The rig-space motion (L, 3) that best explains the tracked pixel motions: ``views`` a
+    list of (jacobian (L, 2, 3), pixel motion (L, 2)), one per view. Held lightly to the
+    ``surface``'s motion (L, 3) along what the views leave undetermined (the depth, from
+    one view)."""
+    A = sum(np.einsum("lij,lik->ljk", J, J) for J, _ in views)
+    b = sum(np.einsum("lij,li->lj", J, du) for J, du in views)
+    hold = 1e-4 * np.trace(A, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+    return np.linalg.solve(A + hold, (b + (hold @ surface[:, :, None])[:, :, 0])[:, :, None])[:, :, 0]
+
+
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 4
+EMBEDDING_RECIPE = 5
 
 
 def cached_embedding(rig, directory: Path):

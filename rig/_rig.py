@@ -91,8 +91,8 @@ class LandmarkEmbedding:
         between, held at the grid's edge beyond it).
     motion : ndarray, float64, (L, 3, K), or None
         Each landmark's motion per unit of each blendshape weight as the tracker sees it
-        (rig space, metres; the depth component is the surface's). None: the surface
-        points' motion.
+        (rig space, metres; triangulated from several views). None: the surface points'
+        motion.
     score_response : ndarray, float64, (2, K), or None
         The blendshape network's score for each shape on frontal renders of the rig: of
         the neutral, and of that shape alone at weight 1 (NaN for a shape it does not
