@@ -186,7 +186,7 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
     response[0] = read(track(renderer.render(rig.neutral, np.eye(4))))
     views = [(view, view_pose(-view[0], view[1])) for view in MOTION_VIEWS if view in resting]
     # Each landmark's pixels per metre of rig-space motion, in each view (L, 2, 3).
-    jacobians = [_projection_jacobian(renderer, pose, base) for _, pose in views]
+    jacobians = [_projection_jacobian(renderer.camera, pose, base) for _, pose in views]
     for k in range(K):
         V = rig.evaluate(np.eye(K)[k])
         tracked = []
@@ -208,10 +208,11 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
 MOTION_VIEWS = ((0.0, 0.0), (20.0, 0.0), (-20.0, 0.0), (0.0, 15.0), (0.0, -15.0))
 
 
-def _projection_jacobian(renderer, pose: np.ndarray, points: np.ndarray, step: float = 1e-4) -> np.ndarray:
-    """d(pixel)/d(rig point) (L, 2, 3) of rig ``points`` (L, 3) rendered at world-from-rig ``pose``."""
+def _projection_jacobian(camera, pose: np.ndarray, points: np.ndarray, step: float = 1e-4) -> np.ndarray:
+    """d(pixel)/d(rig point) (L, 2, 3) of rig ``points`` (L, 3) seen by ``camera`` (a
+    :class:`render.Camera`) with the rig at world-from-rig ``pose``."""
     def pixels(P):
-        return renderer.camera.project(P @ pose[:3, :3].T + pose[:3, 3])[0]
+        return camera.project(P @ pose[:3, :3].T + pose[:3, 3])[0]
 
     u = pixels(points)
     return np.stack([(pixels(points + step * e) - u) / step for e in np.eye(3)], axis=2)
@@ -220,8 +221,8 @@ def _projection_jacobian(renderer, pose: np.ndarray, points: np.ndarray, step: f
 def _triangulate(views, surface: np.ndarray) -> np.ndarray:
     """The rig-space motion (L, 3) that best explains the tracked pixel motions: ``views`` a
     list of (jacobian (L, 2, 3), pixel motion (L, 2)), one per view. Held lightly to the
-    ``surface``'s motion (L, 3) along what the views leave undetermined (the depth, from
-    one view)."""
+    ``surface``'s motion (L, 3) along what the views leave undetermined (from one view,
+    mostly the depth)."""
     A = sum(np.einsum("lij,lik->ljk", J, J) for J, _ in views)
     b = sum(np.einsum("lij,li->lj", J, du) for J, du in views)
     hold = 1e-4 * np.trace(A, axis1=1, axis2=2)[:, None, None] * np.eye(3)

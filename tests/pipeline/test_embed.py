@@ -168,15 +168,12 @@ def test_the_tracked_motion_is_triangulated_from_the_views_it_was_seen_in():
     """Pixel motions that a known rig-space motion makes in the frontal and four turned
     views give that motion back, depth and all (which the surface's motion, here another
     one, would not)."""
-    from types import SimpleNamespace
-
     from pipeline._embed import MOTION_VIEWS, _projection_jacobian, _triangulate
     from render import Camera
 
     pose = np.eye(4)
     pose[2, 3] = 0.5  # half a metre in front of the face, looking down -Z at it
     camera = Camera(np.radians(30.0), 640, 480, pose)
-    renderer = SimpleNamespace(camera=camera)  # what the helpers use of a FaceRenderer
     rng = np.random.default_rng(1)
     points = rng.uniform(-0.06, 0.06, (50, 3))  # about a face's extent, metres
     true = rng.normal(0.0, 0.003, (50, 3))  # a few millimetres, the size of an expression
@@ -186,7 +183,7 @@ def test_the_tracked_motion_is_triangulated_from_the_views_it_was_seen_in():
         pose = view_pose(-yaw, pitch)
         before = camera.project(points @ pose[:3, :3].T + pose[:3, 3])[0]
         after = camera.project((points + true) @ pose[:3, :3].T + pose[:3, 3])[0]
-        views.append((_projection_jacobian(renderer, pose, points), after - before))
+        views.append((_projection_jacobian(camera, pose, points), after - before))
     # The projection is linearized: its error is about the motion over the camera's
     # distance, 1-2% here; 3% of the largest motion allows for that alone.
     size = np.abs(true).max()
