@@ -1,37 +1,29 @@
 """The eyes' gaze of a performance: each eye's rotation, from the weights of the shapes
 that turn it (the ARKit eyeLook* shapes) and how far the rig turns it at weight 1.
 
-What a viewer reads as gaze is where the pupil points: for each eye part and shape, the
-rotation that takes the direction from the eyeball's centre to its front cap (the
-vertices within a fifth of the radius of its +Z pole) to that direction under the shape at
-weight 1. A performance's gaze is the weights' sum of those rotation vectors, each eye in
-its own part — the linear blend the blendshapes themselves make.
+What a viewer reads as gaze is where the pupil points, which turns with the eyeball: for
+each eye part and shape, the rotation of the eyeball's least-squares rigid motion under the
+shape at weight 1 (not the direction from its resting centre to its front, which a pivot
+behind the centre, as the default head's, makes turn further). A performance's gaze is
+the weights' sum of those rotation vectors, each eye in its own part — the linear blend
+the blendshapes themselves make.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
+from rig._parts import rigid_motions
 from rig._rig import Rig, part_role
 
 
 def _pupil_rotation(P: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) turning the eyeball ``P`` (n, 3)'s pupil direction to that of
-    ``P + D`` (the eyeball's centre: its vertices' mean)."""
-    centre = P.mean(axis=0)
-    rel = P - centre
-    radius = float(np.linalg.norm(rel, axis=1).mean())
-    cap = rel[:, 2] >= 0.8 * radius
-    if not cap.any() or radius <= 0:
-        return np.zeros(3)
-    d0 = rel[cap].mean(axis=0)
-    d1 = d0 + D[cap].mean(axis=0)
-    d0, d1 = d0 / np.linalg.norm(d0), d1 / np.linalg.norm(d1)
-    axis = np.cross(d0, d1)
-    s = float(np.linalg.norm(axis))
-    if s <= 1e-12:
-        return np.zeros(3)
-    return axis / s * np.arctan2(s, float(d0 @ d1))
+    """Rotation vector (3,) of the eyeball ``P`` (n, 3) under ``D``: the rotation of its
+    least-squares rigid motion, which the pupil's direction turns by wherever the eyeball
+    pivots (the default head's face units turn it about a point behind its middle)."""
+    R, _, _ = rigid_motions(P, D[None])
+    return cv2.Rodrigues(R[0])[0].ravel()
 
 
 def eye_parts(rig: Rig) -> tuple[str, str] | None:

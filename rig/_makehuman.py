@@ -11,11 +11,13 @@ from __future__ import annotations
 
 from typing import Mapping
 
+import cv2
 import numpy as np
 
 from physrig import RigFormatError
 from rig._falloff import soften_supports
 from rig._obj import parse_obj
+from rig._parts import rigid_motions
 from rig._rig import Rig, arkit_names
 
 DECIMETRE = 0.1
@@ -31,6 +33,11 @@ OPEN_EYES = 0.5
 #: network hardly reads the brow raises and the upper lip's raise as what they are named.
 SHAPE_GAINS = {"browInnerUp": 1.5, "browOuterUpLeft": 2.0, "browOuterUpRight": 2.0, "mouthUpperUpLeft": 2.0,
                "mouthUpperUpRight": 2.0}
+#: The eyes' turns made larger: the face units turn an eye 15 degrees in or out, which
+#: MediaPipe's blendshape network reads as 0.3, and its iris then sits half as far from the
+#: eye's middle as a performer's does where the network reads 0.9. The eyeball turns by this
+#: multiple of its angle; the lids' motion in the shape scales with it.
+EYE_TURN_GAINS = {"eyeLookInLeft": 2.0, "eyeLookInRight": 2.0, "eyeLookOutLeft": 2.0, "eyeLookOutRight": 2.0}
 #: Metres along the skin over which each face unit's motion fades into the vertices it
 #: leaves still: the units stop dead at their supports' edges, which shows as a ridge
 #: across the forehead where the brow raise ends.
@@ -132,15 +139,19 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
     deltas = np.stack([
         parse_target(targets[n], len(obj.V), f"{n}.target")[order] * DECIMETRE for n in names
     ])
-    V, deltas = tune_shapes(V, deltas, names)
+    eyes = [np.unique(F[face_part == k]) for k, part in enumerate(PART_GROUPS) if part.startswith("eye_")]
+    V, deltas = tune_shapes(V, deltas, names, eyes)
     deltas = soften_supports(V, F[face_part == 0], deltas, SUPPORT_FADE)
     return Rig(V, deltas, names, F, face_part, list(PART_GROUPS))
 
 
-def tune_shapes(V: np.ndarray, deltas: np.ndarray, names) -> tuple[np.ndarray, np.ndarray]:
+def tune_shapes(V: np.ndarray, deltas: np.ndarray, names, eyes=()) -> tuple[np.ndarray, np.ndarray]:
     """The neutral and the shapes as the default head has them: its eyes opened by
     :data:`OPEN_EYES` of eyeWide (each blink made to close from there to where it closed
-    before) and the :data:`SHAPE_GAINS` applied."""
+    before), the :data:`SHAPE_GAINS` applied, and the :data:`EYE_TURN_GAINS`: each of
+    those shapes scaled, but on the eyeballs ``eyes`` (vertex index arrays), which it turns
+    rigidly, the turn's angle scaled instead, about the same pivot (a linear scale would
+    swell the eyeball)."""
     V, deltas = V.copy(), deltas.copy()
     for side in ("Left", "Right"):
         wide = deltas[names.index(f"eyeWide{side}")]
@@ -148,4 +159,20 @@ def tune_shapes(V: np.ndarray, deltas: np.ndarray, names) -> tuple[np.ndarray, n
         deltas[names.index(f"eyeBlink{side}")] -= OPEN_EYES * wide
     for name, gain in SHAPE_GAINS.items():
         deltas[names.index(name)] *= gain
+    for name, gain in EYE_TURN_GAINS.items():
+        k = names.index(name)
+        turns = [(v, *rigid_motions(V[v], deltas[k, v][None])) for v in eyes if np.abs(deltas[k, v]).max() > 0]
+        deltas[k] *= gain
+        for v, R, t, c in turns:
+            rotation = cv2.Rodrigues(R[0])[0]
+            angle = float(np.linalg.norm(rotation))
+            if angle < 1e-6:  # a slide, not a turn: the linear scale is right
+                continue
+            # The turn's pivot: the point of its axis nearest the eyeball's middle that it leaves
+            # still (the face units turn the eye about a point behind it); what the axis leaves
+            # over, a slide along it, scales with the gain.
+            pivot = c + np.linalg.lstsq(np.eye(3) - R[0], t[0], rcond=None)[0]
+            axis = rotation.ravel() / angle
+            turned = (V[v] - pivot) @ cv2.Rodrigues(gain * rotation)[0].T + pivot
+            deltas[k, v] = turned - V[v] + gain * (t[0] @ axis) * axis
     return V, deltas

@@ -108,9 +108,9 @@ def test_rows_skip_what_has_no_face_and_the_head_turn_is_interpolated(tmp_path):
 
 def test_the_eye_columns_are_the_fitted_gaze(default_rig, tmp_path):
     """With eyeLookInLeft at 1 the left eye turns towards the nose by the angle the rig's
-    pupil turns (measured here on the eyeball's frontmost vertex, within 1.5 degrees), the
-    right eye not at all; the eye yaw reads with the head's sign convention (a turn to the
-    character's right)."""
+    eyeball turns (measured here on the line from its backmost vertex to its frontmost, which
+    turns with it wherever it pivots; within 1.5 degrees), the right eye not at all; the eye
+    yaw reads with the head's sign convention (a turn to the character's right)."""
     from rig import gaze
 
     K = len(default_rig.names)
@@ -126,9 +126,9 @@ def test_the_eye_columns_are_the_fitted_gaze(default_rig, tmp_path):
     assert counts == {61} and values.shape[1] == 61
     v = default_rig.vertices_of_part("eye_left")
     P = default_rig.neutral[v]
-    front = int(np.argmax(P[:, 2]))
-    centre = P.mean(axis=0)
-    a, b = P[front] - centre, P[front] + default_rig.deltas[default_rig.index("eyeLookInLeft"), v[front]] - centre
+    front, back = int(np.argmax(P[:, 2])), int(np.argmin(P[:, 2]))
+    moved = P + default_rig.deltas[default_rig.index("eyeLookInLeft"), v]
+    a, b = P[front] - P[back], moved[front] - moved[back]
     turned = math.atan2(b[0], b[2]) - math.atan2(a[0], a[2])  # about +Y: negative, towards the nose (-X)
     assert turned < 0
     assert values[1, col["LeftEyeYaw"]] == pytest.approx(-turned, abs=np.radians(1.5))

@@ -107,7 +107,7 @@ def test_tuned_shapes_open_the_eyes_and_keep_the_blinks_closing_where_they_did()
     """The default head's tuning, on made-up shapes: the neutral gains half of each
     eyeWide, each eyeBlink ends where the face units' blink ended, the gains scale their
     shapes, and nothing else changes."""
-    from rig._makehuman import OPEN_EYES, SHAPE_GAINS, tune_shapes
+    from rig._makehuman import EYE_TURN_GAINS, OPEN_EYES, SHAPE_GAINS, tune_shapes
     from rig._rig import arkit_names
 
     names = arkit_names()
@@ -120,7 +120,45 @@ def test_tuned_shapes_open_the_eyes_and_keep_the_blinks_closing_where_they_did()
         other = D[i("eyeWideRight" if side == "Left" else "eyeWideLeft")]
         # Closed from the new neutral = closed from the old one (the other eye's opening aside).
         np.testing.assert_allclose(V2 + D2[i(f"eyeBlink{side}")], V + D[i(f"eyeBlink{side}")] + OPEN_EYES * other)
-    for name, gain in SHAPE_GAINS.items():
+    for name, gain in {**SHAPE_GAINS, **EYE_TURN_GAINS}.items():  # no eyeballs given: the turns scale too
         np.testing.assert_allclose(D2[i(name)], gain * D[i(name)])
-    untouched = [k for k, n in enumerate(names) if n not in SHAPE_GAINS and not n.startswith("eyeBlink")]
+    untouched = [k for k, n in enumerate(names)
+                 if n not in SHAPE_GAINS and n not in EYE_TURN_GAINS and not n.startswith("eyeBlink")]
     np.testing.assert_array_equal(D2[untouched], D[untouched])
+
+
+@pytest.mark.parametrize("degrees", [10.0, 15.0])
+def test_an_eye_turn_gain_turns_the_eyeball_further_about_its_pivot_without_swelling_it(degrees):
+    """On a made-up eyeball (a sphere of radius 12 mm) that a shape turns by ``degrees``
+    about a pivot 3 mm behind its centre, as the face units do: the tuned shape turns it by
+    the gain times that angle, rigidly (the sphere's radius kept within 1 µm) and about the
+    same pivot (its centre lands where that turn takes it, within 1 µm), while the shape's
+    skin motion scales by the gain."""
+    from rig._makehuman import EYE_TURN_GAINS, tune_shapes
+    from rig._rig import arkit_names
+
+    def turn_y(a):
+        return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # as eyeLookIn/Out
+
+    names = arkit_names()
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(100, 3))
+    u = np.vstack([u, -u])  # pairs about the centre, which is then the vertices' mean as on a meshed eyeball
+    centre = np.array([0.03, 0.02, 0.05])
+    pivot = centre - [0.0, 0.0, 0.003]
+    ball = centre + 0.012 * u / np.linalg.norm(u, axis=1, keepdims=True)
+    skin = rng.normal(size=(30, 3)) * 0.05
+    V = np.vstack([skin, ball])
+    eye = np.arange(len(skin), len(V))
+    D = np.zeros((len(names), len(V), 3))
+    k = names.index("eyeLookInLeft")
+    D[k, eye] = (ball - pivot) @ turn_y(np.radians(degrees)).T + pivot - ball
+    D[k, :len(skin)] = rng.normal(size=(len(skin), 3)) * 1e-3
+    _, D2 = tune_shapes(V, D, names, [eye])
+    gain = EYE_TURN_GAINS["eyeLookInLeft"]
+    moved = V[eye] + D2[k, eye]
+    expected_centre = (centre - pivot) @ turn_y(np.radians(gain * degrees)).T + pivot
+    np.testing.assert_allclose(moved.mean(axis=0), expected_centre, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(moved - moved.mean(axis=0), axis=1), 0.012, atol=1e-6)
+    np.testing.assert_allclose(moved, (ball - pivot) @ turn_y(np.radians(gain * degrees)).T + pivot, atol=1e-6)
+    np.testing.assert_allclose(D2[k, :len(skin)], gain * D[k, :len(skin)])
