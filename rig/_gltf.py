@@ -178,7 +178,7 @@ def rig_to_gltf(rig: Rig, name: str = "physrig_head", animation: Animation | Non
             "NORMAL": bins.add(normals[ids].astype(np.float32), "VEC3", _ARRAY_BUFFER),
             _VERTEX_ID: bins.add(ids.astype(np.float32), "SCALAR", _ARRAY_BUFFER),
         }
-        if paint is not None and not np.allclose(paint[ids], 1.0):  # lips and brows on the skin
+        if paint is not None and not np.allclose(paint[ids], 1.0):  # lips, brows, the mouth's shade
             attributes["COLOR_0"] = bins.add(paint[ids].astype(np.float32), "VEC3", _ARRAY_BUFFER)
         eye = part_role(part) == "eye"
         if eye:  # sclera, iris and pupil, as the renderer draws them

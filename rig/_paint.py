@@ -5,8 +5,10 @@ A bald head of one skin colour reads poorly, to people and to a face tracker rea
 render (MediaPipe takes a browless forehead for raised brows, and finds the lip line on
 colour as much as on shape). The embedding says where MediaPipe's lip and brow landmarks
 lie on the rig; the skin vertices inside those outlines, seen from the front, get a lip or
-a brow colour, with a soft edge. The result multiplies the skin's base colour (glTF's
-COLOR_0), so the renderer and the GLB show the same.
+a brow colour, with a soft edge. Inside the mouth, the skin behind the lips and the teeth
+and tongue darken with depth (:func:`mouth_shade`), as a cavity's inside is in shadow. The
+result multiplies the parts' base colours (glTF's COLOR_0), so the renderer and the GLB
+show the same.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from rig._mesh import vertex_normals
-from rig._rig import part_material
+from rig._rig import part_material, part_role
 
 # MediaPipe Face Mesh landmark indices, in order around each outline.
 LIPS_OUTER = (61, 185, 40, 39, 37, 0, 267, 269, 270, 409, 291, 375, 321, 405, 314, 17, 84, 181, 91, 146)
@@ -31,6 +33,19 @@ BROW_FEATHER = 0.002
 #: How far the brows' paint reaches beyond MediaPipe's outline (metres): its brow points
 #: outline a band about 5 mm tall, two or three vertices of the default head.
 BROW_GROW = 0.0015
+#: The mouth's inside darkens with depth behind the lips (metres), as the light that reaches
+#: into a cavity falls: lit as the skin to MOUTH_SHADE_START behind the nearest point of
+#: the lips' outline (the teeth and tongue: to TEETH_LIT behind the front teeth's faces), then
+#: falling over MOUTH_SHADE_RANGE to MOUTH_SHADE_FLOOR of its colour. Lit evenly, an open
+#: mouth showed a pink tongue level with the lips, which MediaPipe read as barely open
+#: (jawOpen 0.25 as 0.06).
+MOUTH_SHADE_START = 0.004
+MOUTH_SHADE_RANGE = 0.012
+MOUTH_SHADE_FLOOR = 0.15
+TEETH_LIT = 0.003
+#: The deepest skin the mouth's shade reaches (metres behind the lips): beyond it, the back
+#: of the head, which lies inside the lips' outline seen from the front.
+MOUTH_DEPTH = 0.08
 
 
 def iris_texture(size: int = 256) -> np.ndarray:
@@ -80,7 +95,8 @@ def _signed_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
 
 def face_paint(rig) -> np.ndarray | None:
     """Per-vertex multipliers (n, 3) of the base colour painting lips and brows on ``rig``'s
-    skin, or None when the rig has no landmark embedding (nothing says where they are)."""
+    skin and shading the mouth's inside (:func:`mouth_shade`), or None when the rig has no
+    landmark embedding (nothing says where they are)."""
     e = rig.embedding
     if e is None or len(e.triangle) < 468:
         return None
@@ -101,4 +117,31 @@ def face_paint(rig) -> np.ndarray | None:
         w = np.clip((d + grow) / feather + 0.5, 0.0, 1.0)[:, None]
         target = np.asarray(color) / skin_color
         paint[near] = paint[near] * (1 - w) + target * w
-    return paint
+    return paint * mouth_shade(rig, marks[list(LIPS_OUTER)])[:, None]
+
+
+def mouth_shade(rig, lips: np.ndarray) -> np.ndarray:
+    """Per-vertex factors (n,) darkening the inside of the mouth whose outline (MediaPipe's
+    outer lip points, rig space) is ``lips``: the skin inside the outline seen from the front
+    and behind it, and the teeth and tongue (by part role), with depth behind the outline's
+    nearest point (:data:`MOUTH_SHADE_START` and the rest); 1 elsewhere."""
+    V = rig.neutral
+    nearest = np.argmin(((V[:, None, :2] - lips[None, :, :2]) ** 2).sum(axis=2), axis=1)
+    depth = lips[nearest, 2] - V[:, 2]
+    factor = np.ones(len(V))
+
+    def shade(v, start):
+        factor[v] = np.clip(1.0 - (depth[v] - start) / MOUTH_SHADE_RANGE, MOUTH_SHADE_FLOOR, 1.0)
+
+    skin = rig.vertices_of_part(rig.skin_part)
+    inside = (_signed_distance(V[skin, :2], lips[:, :2]) > 0) & (depth[skin] < MOUTH_DEPTH)
+    shade(skin[inside], MOUTH_SHADE_START)
+    roles = [part_role(p) for p in rig.part_names]
+    mouth = {role: np.unique(rig.faces[np.isin(rig.face_part, [k for k, r in enumerate(roles) if r == role])])
+             for role in ("teeth", "tongue")}
+    front = mouth["teeth"] if len(mouth["teeth"]) else mouth["tongue"]
+    if len(front):
+        start = depth[front[np.argmax(V[front, 2])]] + TEETH_LIT  # from the foremost tooth's face
+        for v in mouth.values():
+            shade(v, start)
+    return factor

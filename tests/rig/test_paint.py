@@ -25,7 +25,8 @@ def test_lips_and_brows_are_where_a_face_has_them(embedded):
     eye_top = V[eyes, 1].max()
     nose_tip = V[np.argmax(V[:, 2]), 1]
     lips = np.nonzero(paint[:, 0] - paint[:, 1] > 0.15)[0]  # red over green: not a brow's grey
-    brows = np.nonzero(paint.max(axis=1) < 0.3)[0]
+    front = V[:, 1] > V[np.argmax(V[:, 2]), 1]  # above the nose tip: not the mouth's shaded inside
+    brows = np.nonzero((paint.max(axis=1) < 0.3) & front)[0]
     assert len(lips) > 50 and len(brows) > 20
     # Lips below the nose tip and above the chin, no wider than 7 cm; brows just above the
     # eyes (within 3 cm), on both sides.
@@ -33,10 +34,69 @@ def test_lips_and_brows_are_where_a_face_has_them(embedded):
     assert np.ptp(V[lips, 0]) < 0.07
     assert (V[brows, 1] > eye_top - 0.005).all() and (V[brows, 1] < eye_top + 0.03).all()
     assert (V[brows, 0] > 0.01).any() and (V[brows, 0] < -0.01).any()
-    # Nothing off the skin is painted.
+    # Nothing off the skin is painted but the mouth's inside, which is only shaded (grey).
     skin = embedded.vertices_of_part("skin")
     off = np.setdiff1d(np.arange(len(V)), skin)
-    assert np.allclose(paint[off], 1.0)
+    assert np.allclose(paint[off], paint[off, :1])
+    eyes_painted = paint[eyes]
+    assert np.allclose(eyes_painted, 1.0)
+
+
+def test_the_mouths_inside_darkens_with_depth_behind_the_lips(embedded):
+    """The front teeth's faces and the lips keep their colour; the tongue's back is at the
+    shade's floor and the back teeth under half their colour; along the teeth and the tongue
+    the shade deepens from front to back; only skin behind the lips and within the mouth's
+    width is shaded (not the back of the head, which lies inside the lips' outline seen from
+    the front)."""
+    from rig._paint import LIPS_OUTER, MOUTH_SHADE_FLOOR, mouth_shade
+
+    V = embedded.neutral
+    e = embedded.embedding
+    lips = np.einsum("lk,lkd->ld", e.bary, V[embedded.faces[e.triangle]])[list(LIPS_OUTER)]
+    shade = mouth_shade(embedded, lips)
+    front = lips[:, 2].max()
+    teeth, tongue = embedded.vertices_of_part("teeth"), embedded.vertices_of_part("tongue")
+    incisors = teeth[V[teeth, 2] > V[teeth, 2].max() - 0.001]
+    assert np.allclose(shade[incisors], 1.0)
+    deep = tongue[V[tongue, 2] < front - 0.04]
+    assert len(deep) > 20 and np.allclose(shade[deep], MOUTH_SHADE_FLOOR)
+    molars = teeth[V[teeth, 2] < V[teeth, 2].min() + 0.01]
+    assert shade[molars].max() < 0.5
+    for part in (teeth, tongue):  # each third, front to back, darker than the one before
+        thirds = np.array_split(part[np.argsort(-V[part, 2])], 3)
+        means = [shade[t].mean() for t in thirds]
+        assert means[0] > means[1] > means[2], means
+    skin = embedded.vertices_of_part("skin")
+    lip_front = skin[(np.abs(V[skin, 0]) < 0.01) & (V[skin, 2] > front - 0.001)
+                     & (V[skin, 1] > lips[:, 1].min()) & (V[skin, 1] < lips[:, 1].max())]
+    assert len(lip_front) > 0 and np.allclose(shade[lip_front], 1.0)
+    inner = skin[(shade[skin] < 1.0)]
+    assert len(inner) > 20 and (V[inner, 2] < front - 0.004).all()
+    assert (np.abs(V[inner, 0]) < np.ptp(lips[:, 0]) / 2 + 1e-9).all()  # within the mouth's width
+
+
+def test_an_open_mouth_reads_open(embedded):
+    """The default head at jawOpen 0.25, rendered as ``physrig animate`` renders it and read
+    by physrig's own tracker and blendshape network: jawOpen at least 0.12, twice what it
+    read lit evenly (0.06: the open mouth showed a pink tongue level with the lips)."""
+    from pathlib import Path
+
+    from physrig.paths import face_model_dir
+    from pipeline._animate import render_options
+    from render import FaceRenderer
+    from tracking import BlendshapeModel, FaceTracker, FaceTrackerOptions, scores_for
+
+    r = embedded
+    V = r.neutral + 0.25 * r.deltas[r.index("jawOpen")]
+    with FaceRenderer(r.neutral, r.faces, r.face_part, list(r.part_names), render_options(480, 360), depth=False,
+                      paint=face_paint(r)) as renderer:
+        image = renderer.render(V).color
+    with FaceTracker(FaceTrackerOptions()) as tracker:
+        for i in range(3):  # the first frame's crop comes from the detector; the next ones from the landmarks
+            result = tracker.detect_for_video(image, 40.0 * i)
+    net = BlendshapeModel(Path(face_model_dir()) / "face_blendshapes.onnx")
+    score = scores_for(r.names, net.run(result.landmarks))[r.index("jawOpen")]
+    assert score >= 0.12, f"jawOpen 0.25 read as {score:.2f}"
 
 
 def test_paint_is_left_right_symmetric_on_a_symmetric_head(embedded):
