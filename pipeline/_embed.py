@@ -51,9 +51,10 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
     of the neutral from the GRID_YAW x GRID_PITCH directions) and move with each
     blendshape (renders of each at weight 1 from the MOTION_VIEWS, triangulated): the
     embedding's ``view_offsets`` and ``motion``; and how the blendshape network reads the
-    neutral and each shape (the frontal renders): ``score_response``. For the offsets,
-    each tracked landmark is lifted onto its camera ray at the depth of its surface point;
-    they are the lifted points less the surface points, rig space.
+    neutral from each direction (``view_scores``) and each shape (the frontal renders):
+    ``score_response``. For the offsets, each tracked landmark is lifted onto its camera
+    ray at the depth of its surface point; they are the lifted points less the surface
+    points, rig space.
 
     Raises
     ------
@@ -156,7 +157,15 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
 
     base = embedding.points(rig.neutral, rig.faces)
     keep = embedding.mask[:, None]
+    K = len(rig.deltas)
+
+    def read(points, k=slice(None)):
+        if network is None or points is None:
+            return np.nan
+        return scores_for(rig.names, network.run(points))[k]
+
     table = np.full((len(GRID_YAW), len(GRID_PITCH)) + base.shape, np.nan)
+    view_scores = np.full((len(GRID_YAW), len(GRID_PITCH), K), np.nan)
     resting = {}  # the tracked neutral (L, 2) from each of MOTION_VIEWS
     for i, yaw in enumerate(GRID_YAW):
         for j, pitch in enumerate(GRID_PITCH):
@@ -164,6 +173,7 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
             points = track(renderer.render(rig.neutral, pose))
             if points is not None:
                 table[i, j] = np.where(keep, _lift(renderer, pose, base, points) - base, 0.0)
+                view_scores[i, j] = read(points)
                 if (yaw, pitch) in MOTION_VIEWS:
                     resting[yaw, pitch] = points
     seen = np.isfinite(table[:, :, 0, 0])
@@ -173,17 +183,10 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
     cells = np.argwhere(seen)
     for i, j in np.argwhere(~seen):  # directions the tracker missed take the nearest measured one
         ni, nj = cells[np.argmin(np.abs(cells - (i, j)).sum(axis=1))]
-        table[i, j] = table[ni, nj]
+        table[i, j], view_scores[i, j] = table[ni, nj], view_scores[ni, nj]
     motion = embedding.surface_motion(rig.deltas, rig.faces)
-    K = len(rig.deltas)
     response = np.full((2, K), np.nan)  # the network's score of each shape: at rest, at weight 1
-
-    def read(points, k=slice(None)):
-        if network is None or points is None:
-            return np.nan
-        return scores_for(rig.names, network.run(points))[k]
-
-    response[0] = read(track(renderer.render(rig.neutral, np.eye(4))))
+    response[0] = view_scores[front]
     views = [(view, view_pose(-view[0], view[1])) for view in MOTION_VIEWS if view in resting]
     # Each landmark's pixels per metre of rig-space motion, in each view (L, 2, 3).
     jacobians = [_projection_jacobian(renderer.camera, pose, base) for _, pose in views]
@@ -199,7 +202,8 @@ def _measure_responses(embedding, rig, renderer, track, network=None):
         if tracked:
             motion[:, :, k] = np.where(keep, _triangulate(tracked, motion[:, :, k]), motion[:, :, k])
     return replace(embedding, view_yaw=np.array(GRID_YAW), view_pitch=np.array(GRID_PITCH),
-                   view_offsets=table, motion=motion, score_response=None if network is None else response)
+                   view_offsets=table, motion=motion, score_response=None if network is None else response,
+                   view_scores=None if network is None else view_scores)
 
 
 #: The views (yaw, pitch in degrees, of GRID_YAW x GRID_PITCH) from which the tracker's
@@ -230,7 +234,7 @@ def _triangulate(views, surface: np.ndarray) -> np.ndarray:
 
 
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 5
+EMBEDDING_RECIPE = 6
 
 
 def cached_embedding(rig, directory: Path):

@@ -8,7 +8,8 @@ For frame t, with landmark j embedded at barycentric point b_j of the rig,
                  0 <= a <= 1
 
 where s_t is the blendshape network's reading of the frame's landmarks (a learned prior,
-measured from the performer's neutral; ν = 0 without it)
+less what it reads into the view alone and measured from the performer's neutral; ν = 0
+without it)
 
 (docs/design.md, "The subspace fit"), solved by Gauss-Newton steps on the pose and the
 weights together, the weights' bounds kept by a box-constrained quadratic program
@@ -155,6 +156,13 @@ class FrameFit:
     residual: float
 
 
+def from_rest(scores: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """Blendshape scores (..., K) measured from a neutral's ``rest`` (K,): the rest becomes
+    0 and 1 stays 1 (clipped to [0, 1]; NaN stays NaN). The network reads some faces at
+    rest as half squinting or smiling; the fit's prior should not."""
+    return np.clip((scores - rest) / np.maximum(1.0 - rest, 0.05), 0.0, 1.0)
+
+
 @dataclass
 class SubspaceFitter:
     """Fits frames of 2-D landmarks to a rig with a landmark embedding.
@@ -172,12 +180,17 @@ class SubspaceFitter:
     options : FitOptions
     offsets : ndarray, (L, 3), optional
         Actor calibration: per-landmark offsets added to the rig's neutral, rig space.
+    rest_scores : ndarray, (K,), optional
+        The blendshape network's score for each shape on the performer's neutral, the
+        view's part removed (:func:`rig._solve.neutral_scores`): :meth:`fit` measures
+        the scores it is given from it.
     """
 
     rig: Rig
     K: np.ndarray
     options: FitOptions = field(default_factory=FitOptions)
     offsets: np.ndarray | None = None
+    rest_scores: np.ndarray | None = None
 
     def __post_init__(self):
         emb: LandmarkEmbedding = self.rig.embedding
@@ -190,6 +203,7 @@ class SubspaceFitter:
         # (L, 3, K): each landmark's motion per unit of each weight, rig space.
         self.basis = emb.basis(self.rig)
         self.embedding = emb
+        self._score_views = emb.score_view_table()
         w = np.ones(len(self.base))
         if emb.contour is not None:
             w[emb.contour] = self.options.contour_weight
@@ -239,10 +253,12 @@ class SubspaceFitter:
             scores: np.ndarray | None = None) -> FrameFit:
         """Fit one frame's landmarks (L, 2) pixels; NaN rows are ignored.
 
-        ``scores`` (K,): the blendshape network's reading of this frame, measured from the
-        performer's neutral, in the rig's shape order (NaN where it has none); each weight
-        is pulled, with the options' ``learned``, towards the weight at which the network
-        reads this rig alike (:meth:`rig.LandmarkEmbedding.score_targets`).
+        ``scores`` (K,): the blendshape network's reading of this frame in the rig's shape
+        order (NaN where it has none), less what it reads into the view alone (at the
+        pose the fit starts from, :meth:`rig.LandmarkEmbedding.score_view`) and measured
+        from ``rest_scores`` where given; each weight is pulled, with the options'
+        ``learned``, towards the weight at which the network reads this rig alike
+        (:meth:`rig.LandmarkEmbedding.score_targets`).
 
         ``start``: begin from this pose and these weights instead of the previous frame's
         (or EPnP's), with no temporal prior; ``steps`` Gauss-Newton steps (default: the
@@ -288,7 +304,10 @@ class SubspaceFitter:
         if prev is not None:
             target[6:] = opts.temporal * prev.weights
         if scores is not None and opts.learned > 0:
-            aim = emb.score_targets(np.asarray(scores, dtype=np.float64))
+            aim = np.asarray(scores, dtype=np.float64) - emb.score_view(R, t, self._score_views)
+            if self.rest_scores is not None:
+                aim = from_rest(aim, self.rest_scores)
+            aim = emb.score_targets(np.clip(aim, 0.0, 1.0))
             known = np.isfinite(aim)
             prior[6:][known] += opts.learned
             target[6:][known] += opts.learned * aim[known]

@@ -51,6 +51,7 @@ def read_npz_rig(path: str | Path) -> Rig:
               "part_names": ("U", 1), "landmark_triangle": ("iu", 1), "landmark_bary": ("f", 2),
               "landmark_mask": ("b", 1), "landmark_contour": ("b", 1), "landmark_view_yaw": ("f", 1),
               "landmark_view_pitch": ("f", 1), "landmark_view_offsets": ("f", 4), "landmark_motion": ("f", 3)}
+    # (score_response and view_scores hold NaN for a shape the network does not score)
     for key, (kinds, ndim) in arrays.items():
         if key in z or not key.startswith("landmark_") or (key in ("landmark_bary", "landmark_mask") and "landmark_triangle" in z):
             require(z, key, RigFormatError, where, kinds, ndim, finite=True)

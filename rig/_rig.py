@@ -97,6 +97,11 @@ class LandmarkEmbedding:
         The blendshape network's score for each shape on frontal renders of the rig: of
         the neutral, and of that shape alone at weight 1 (NaN for a shape it does not
         score). How the network reads this rig; :meth:`score_targets` corrects for it.
+    view_scores : ndarray, float64, (A, B, K), or None
+        The blendshape network's score for each shape on renders of the neutral from each
+        direction of the view grid (NaN for a shape it does not score). The network reads a
+        turned face as expressive (a head tipped back as eyes looking up, one tipped
+        forward as brows lowered); :meth:`score_view` is that reading, which the fit removes.
     """
 
     triangle: np.ndarray
@@ -108,9 +113,10 @@ class LandmarkEmbedding:
     view_offsets: np.ndarray | None = None
     motion: np.ndarray | None = None
     score_response: np.ndarray | None = None
+    view_scores: np.ndarray | None = None
 
     #: The optional arrays, as named in a rig file (``landmark_<name>``).
-    OPTIONAL = ("contour", "view_yaw", "view_pitch", "view_offsets", "motion", "score_response")
+    OPTIONAL = ("contour", "view_yaw", "view_pitch", "view_offsets", "motion", "score_response", "view_scores")
     #: A shape whose score rises less than this from weight 0 to 1 is not rescaled: the
     #: rescaling of a faint response turns the network's cross-talk into large weights.
     MIN_SCORE_RISE = 0.3
@@ -128,6 +134,9 @@ class LandmarkEmbedding:
             raise RigFormatError("the landmark embedding's motion has the wrong shape")
         if self.score_response is not None and (self.score_response.ndim != 2 or len(self.score_response) != 2):
             raise RigFormatError("the landmark embedding's score response is damaged")
+        if self.view_scores is not None and (self.view_offsets is None or self.view_scores.ndim != 3
+                                             or self.view_scores.shape[:2] != self.view_offsets.shape[:2]):
+            raise RigFormatError("the landmark embedding's view scores do not match its view grid")
 
     def score_targets(self, scores: np.ndarray) -> np.ndarray:
         """The weights (K,) at which the network would read this rig as it read the
@@ -168,10 +177,25 @@ class LandmarkEmbedding:
         one linearly extrapolated direction on each side of the grid."""
         if self.view_offsets is None:
             return None
-        T = self.view_offsets if rows is None else self.view_offsets[:, :, rows]
-        T = np.concatenate([2 * T[:1] - T[1:2], T, 2 * T[-1:] - T[-2:-1]], axis=0)
-        T = np.concatenate([2 * T[:, :1] - T[:, 1:2], T, 2 * T[:, -1:] - T[:, -2:-1]], axis=1)
-        return np.ascontiguousarray(T)  # rows of the grid are sliced contiguously
+        return _padded(self.view_offsets if rows is None else self.view_offsets[:, :, rows])
+
+    def score_view_table(self) -> np.ndarray | None:
+        """``view_scores`` less the frontal reading, ready for :meth:`score_view` (NaN as 0)."""
+        if self.view_scores is None:
+            return None
+        front = (int(np.argmin(np.abs(self.view_yaw))), int(np.argmin(np.abs(self.view_pitch))))
+        return _padded(np.nan_to_num(self.view_scores - self.view_scores[front]))
+
+    def score_view(self, R: np.ndarray, t: np.ndarray, table: np.ndarray | None = None) -> np.ndarray | float:
+        """How much more (K,) the blendshape network scores each shape on the rig's neutral
+        seen from the camera-from-rig pose ``(R, t)`` than seen from the front (a spline
+        over the grid, as :meth:`view_offset`); 0.0 without measured view scores.
+        ``table``: :meth:`score_view_table`."""
+        table = self.score_view_table() if table is None else table
+        if table is None:
+            return 0.0
+        yaw, pitch = _view_angles(-(R.T @ t))
+        return _spline(table, self.view_yaw, self.view_pitch, yaw, pitch, False)[0]
 
     def view_offset(self, R: np.ndarray, t: np.ndarray, table: np.ndarray | None = None,
                     gradient: bool = False):
@@ -189,8 +213,7 @@ class LandmarkEmbedding:
         c = -(R.T @ t)  # the camera's centre, rig space
         rho2 = max(c[0] ** 2 + c[2] ** 2, 1e-24)
         r2 = rho2 + c[1] ** 2
-        yaw = math.degrees(math.atan2(c[0], c[2]))
-        pitch = math.degrees(math.asin(max(-1.0, min(1.0, c[1] / math.sqrt(r2)))))
+        yaw, pitch = _view_angles(c)
         off, d_yaw, d_pitch = _spline(table, self.view_yaw, self.view_pitch, yaw, pitch, gradient)
         if not gradient:
             return off
@@ -217,7 +240,7 @@ class LandmarkEmbedding:
     def surface_only(self) -> "LandmarkEmbedding":
         """This embedding without the tracker's measured sliding and motion: the landmarks
         are the surface points (the model that synthetic ground truth is exact for)."""
-        return replace(self, view_yaw=None, view_pitch=None, view_offsets=None, motion=None)
+        return replace(self, view_yaw=None, view_pitch=None, view_offsets=None, motion=None, view_scores=None)
 
     def arrays(self) -> dict:
         """The arrays of a rig file (``landmark_*``)."""
@@ -235,6 +258,20 @@ class LandmarkEmbedding:
             return None
         optional = {name: z[f"landmark_{name}"] for name in cls.OPTIONAL if f"landmark_{name}" in z}
         return cls(z["landmark_triangle"], z["landmark_bary"], z["landmark_mask"], **optional)
+
+
+def _view_angles(c: np.ndarray) -> tuple[float, float]:
+    """Yaw and pitch (degrees) of the direction to the camera's centre ``c`` (rig space)."""
+    yaw = math.degrees(math.atan2(c[0], c[2]))
+    return yaw, math.degrees(math.asin(max(-1.0, min(1.0, c[1] / max(float(np.linalg.norm(c)), 1e-12)))))
+
+
+def _padded(T: np.ndarray) -> np.ndarray:
+    """A grid table (A, B, ...) padded by one linearly extrapolated direction on each side,
+    as :func:`_spline` reads it."""
+    T = np.concatenate([2 * T[:1] - T[1:2], T, 2 * T[-1:] - T[-2:-1]], axis=0)
+    T = np.concatenate([2 * T[:, :1] - T[:, 1:2], T, 2 * T[:, -1:] - T[:, -2:-1]], axis=1)
+    return np.ascontiguousarray(T)  # rows of the grid are sliced contiguously
 
 
 def _catmull_rom(u: float, h: float) -> np.ndarray:

@@ -197,7 +197,13 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
     differences, brought into rig space, are averaged over the frames and smoothed over
     the face (each landmark takes the mean of its nearest ``neighbours``).
     """
+    return _calibrate(rig, K, landmarks, frames, neighbours)[0]
+
+
+def _calibrate(rig, K, landmarks, frames, neighbours: int = 8):
+    """:func:`calibrate`'s offsets and the head pose ``(R, t)`` fitted on each of ``frames``."""
     fitter = SubspaceFitter(rig, K, FitOptions(pose_only=True, first_iterations=10))
+    poses = []
     Kinv = np.linalg.inv(K)
     acc = np.zeros_like(fitter.base)
     count = np.zeros(len(fitter.base))
@@ -207,6 +213,7 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
         fitter.reset()
         fit = fitter.fit(l)
         R, t = fit.R, fit.t
+        poses.append((R, t))
         X = fitter.model_points(np.zeros(fitter.n_weights), R, t) @ R.T + t
         rays = np.c_[l, np.ones(len(l))] @ Kinv.T
         lifted = rays * X[:, 2:3]
@@ -218,27 +225,22 @@ def calibrate(rig, K: np.ndarray, landmarks: np.ndarray, frames: np.ndarray, nei
     # whose import alone would lengthen the warm-up).
     d2 = np.sum((fitter.base[:, None] - fitter.base[None]) ** 2, axis=2)
     nn = np.argpartition(d2, min(neighbours, len(d2)) - 1, axis=1)[:, :neighbours]
-    return offsets[nn].mean(axis=1)
+    return offsets[nn].mean(axis=1), poses
 
 
-def relative_scores(scores: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """Blendshape scores (T, K) measured from the performer's neutral: each shape's median
-    score on ``frames`` (neutral ones) becomes 0 and 1 stays 1. The network reads some
-    faces at rest as half squinting or smiling; the fit's prior should not."""
-    return _from_rest(scores, _rest(scores[frames]))
-
-
-def _rest(scores: np.ndarray) -> np.ndarray:
-    """Each shape's median score (K,) over neutral frames' scores (n, K); 0 where none."""
+def neutral_scores(embedding, scores, poses) -> np.ndarray:
+    """Each shape's median score (K,) over the blendshape network's scores (n, K) of
+    neutral frames seen at ``poses`` (n camera-from-rig ``(R, t)``), less what the network
+    reads into each frame's view alone (:meth:`rig.LandmarkEmbedding.score_view`); 0
+    where none (a shape the network never scores, tongueOut, is all NaN)."""
+    scores = np.asarray(scores, dtype=np.float64)
     if len(scores) == 0 or not np.isfinite(scores).any():
         return np.zeros(scores.shape[1])
-    with warnings.catch_warnings():  # a shape the network never scores (tongueOut) is all NaN
+    table = embedding.score_view_table()
+    scores = scores - np.reshape([embedding.score_view(R, t, table) for R, t in poses], (len(poses), -1))
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return np.nan_to_num(np.nanmedian(scores, axis=0), nan=0.0)
-
-
-def _from_rest(scores: np.ndarray, rest: np.ndarray) -> np.ndarray:
-    return np.clip((scores - rest) / np.maximum(1.0 - rest, 0.05), 0.0, 1.0)
 
 
 def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0) -> np.ndarray:
@@ -263,7 +265,7 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
                 calibrate_actor: bool = True, options=None, on_frame=None) -> Performance:
     """Fit every present frame of ``track`` to ``rig`` (see the module's notes); where the
     track has blendshape scores (``track.scores_for``), each frame's weights are pulled
-    towards them, measured from the calibration's neutral frames (:func:`relative_scores`)."""
+    towards them, measured from the calibration's neutral frames (:func:`neutral_scores`)."""
     if rig.embedding is None:
         raise RigFormatError("the rig has no landmark embedding; build one with `physrig embed --rig RIG -o RIG_EMBEDDED`")
     L = len(rig.embedding.triangle)
@@ -281,8 +283,8 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
 
     scores = track.scores_for(rig.names) if getattr(track, "scores", None) is not None else None
 
-    def run(offsets, scores=None):
-        fitter = SubspaceFitter(rig, K, options, offsets)
+    def run(offsets, scores=None, rest=None):
+        fitter = SubspaceFitter(rig, K, options, offsets, rest)
         T = len(landmarks)
         W = np.full((T, len(rig.names)), np.nan)
         pose = np.full((T, 4, 4), np.nan)
@@ -300,7 +302,7 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
         return W, pose, res
 
     present_set = set(present.tolist())
-    offsets = np.zeros((L, 3))
+    offsets, rest = np.zeros((L, 3)), None
     if calibrate_actor:
         if neutral is not None:
             frames = np.flatnonzero((track.timestamps >= neutral[0]) & (track.timestamps <= neutral[1]))
@@ -310,10 +312,10 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
         else:
             W0, _, _ = run(None)
             frames = np.intersect1d(least_expressive(W0, track.timestamps), present)
-        offsets = calibrate(rig, K, landmarks, frames)
+        offsets, poses = _calibrate(rig, K, landmarks, frames)
         if scores is not None:
-            scores = relative_scores(scores, frames)
-    W, pose, res = run(offsets, scores)
+            rest = neutral_scores(rig.embedding, scores[frames], poses)
+    W, pose, res = run(offsets, scores, rest)
     return Performance(W, list(rig.names), pose, K, res, track.timestamps, offsets, eye_gaze(rig, W))
 
 
@@ -411,8 +413,6 @@ class OnlineSolver:
         if not self._present(landmarks):
             self.fitter.reset()  # an absent frame: the next present one starts cleanly
             return None
-        if scores is not None and self._rest_scores is not None:
-            scores = _from_rest(scores, self._rest_scores)
         return self.fitter.fit(np.asarray(landmarks, dtype=np.float64), scores=scores)
 
     def _start(self) -> list[tuple[int, object]]:
@@ -439,10 +439,11 @@ class OnlineSolver:
                 for k in present:
                     W0[k] = first.fit(landmarks[k]).weights
                 frames = np.intersect1d(least_expressive(W0, times), present)
-            self.offsets = calibrate(self.rig, self.K, landmarks, frames)
+            self.offsets, poses = _calibrate(self.rig, self.K, landmarks, frames)
             self.calibration_frames = np.array([held[k][0] for k in frames])
-            rest = [held[k][3] for k in frames if held[k][3] is not None]
-            if rest:
-                self._rest_scores = _rest(np.stack(rest))
-        self.fitter = SubspaceFitter(self.rig, self.K, options, self.offsets)
+            scored = [(held[k][3], pose) for k, pose in zip(frames, poses) if held[k][3] is not None]
+            if scored:
+                self._rest_scores = neutral_scores(self.rig.embedding, np.stack([s for s, _ in scored]),
+                                                   [pose for _, pose in scored])
+        self.fitter = SubspaceFitter(self.rig, self.K, options, self.offsets, self._rest_scores)
         return [(index, self._fit(l, s)) for (index, _, l, s) in held]

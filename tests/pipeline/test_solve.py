@@ -233,17 +233,50 @@ def test_tracks_carry_the_network_scores_and_old_tracks_still_load(chain, tmp_pa
         load_track(tmp_path / "bad.npz")
 
 
-def test_relative_scores_measure_from_the_neutral_frames():
-    from rig._solve import relative_scores
+def test_scores_measure_from_the_neutral_frames(rig):
+    from dataclasses import replace
+
+    from rig._fit import from_rest
+    from rig._solve import neutral_scores
 
     scores = np.array([[0.2, 0.0, np.nan], [0.2, 0.1, np.nan], [0.6, 1.0, np.nan], [1.0, 0.05, np.nan],
                        [0.1, 0.5, np.nan]])
-    got = relative_scores(scores, np.array([0, 1]))  # rests 0.2 and 0.05
+    plain = replace(rig.embedding, view_scores=None)  # no view measured: the rest is the plain median
+    front = (np.eye(3), np.array([0.0, 0.0, 0.8]))
+    rest = neutral_scores(plain, scores[:2], [front, front])
+    np.testing.assert_allclose(rest, [0.2, 0.05, 0.0])  # a shape never scored rests at 0
+    got = from_rest(scores, rest)
     np.testing.assert_allclose(got[:, 0], [0.0, 0.0, 0.5, 1.0, 0.0])  # (s - 0.2) / 0.8, clipped at 0
     np.testing.assert_allclose(got[:, 1], [0.0, 0.05 / 0.95, 1.0, 0.0, 0.45 / 0.95])
     assert np.isnan(got[:, 2]).all()
 
 
+@pytest.mark.parametrize("yaw, pitch", [(10.0, 22.0), (-15.0, -20.0), (25.0, 5.0)])
+def test_a_turned_neutral_is_not_read_as_an_expression(rig, yaw, pitch):
+    """The blendshape network reads the rig's own neutral, tipped back or turned, as eyes
+    looking up or aside (0.3-0.6 at 20-30 degrees); the fit's prior removes what the
+    network reads into the view (measured on the view grid, here between its directions)."""
+    from dataclasses import replace
+
+    from pipeline._poses import view_pose
+    from render import FaceRenderer, RenderOptions
+    from rig import SubspaceFitter
+    from tracking import FaceTracker, scores_for
+
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(640, 480)) as r:
+        frame, K = r.render(rig.neutral, view_pose(-yaw, pitch)).color, r.camera.intrinsics()
+    with FaceTracker() as tracker:
+        seen = tracker.detect_for_video(frame, 0.0)
+    scores = scores_for(rig.names, seen.scores)
+    emb = rig.embedding
+    centre = list(emb.view_yaw).index(0.0), list(emb.view_pitch).index(0.0)
+    front = np.nan_to_num(emb.view_scores[centre])  # as calibrated on the frontal neutral
+    looks = [k for k, n in enumerate(rig.names) if n.startswith("eyeLook")]
+    with_view = SubspaceFitter(rig, K, rest_scores=front).fit(seen.landmarks, scores=scores)
+    blind = replace(rig, embedding=replace(emb, view_scores=None))
+    without = SubspaceFitter(blind, K, rest_scores=front).fit(seen.landmarks, scores=scores)
+    assert with_view.weights.max() <= 0.2, rig.names[int(np.argmax(with_view.weights))]
+    assert without.weights[looks].max() >= 0.2  # what the view alone made of it
 def test_the_network_prior_changes_the_solve_and_nu_0_is_the_landmarks_alone(chain, rig):
     from dataclasses import replace
 

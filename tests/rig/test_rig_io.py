@@ -71,14 +71,21 @@ def test_a_damaged_landmark_model_in_a_rig_file_is_refused(tmp_path):
     L = 3
     embedding = LandmarkEmbedding(np.zeros(L, np.int64), np.full((L, 3), 1 / 3), np.ones(L, bool),
                                   view_yaw=np.array([-20.0, 0.0, 20.0]), view_pitch=np.array([-10.0, 10.0]),
-                                  view_offsets=np.zeros((3, 2, L, 3)))
+                                  view_offsets=np.zeros((3, 2, L, 3)),
+                                  view_scores=np.arange(6.0).reshape(3, 2, 1))
     save_rig(tmp_path / "r.npz", replace(rig, embedding=embedding))
     with np.load(tmp_path / "r.npz", allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
-    np.testing.assert_array_equal(load_rig(tmp_path / "r.npz").embedding.view_offsets, embedding.view_offsets)
-    arrays["landmark_view_offsets"] = np.zeros((3, 3, L, 3))  # a grid of 3 x 2 directions, offsets for 3 x 3
-    np.savez(tmp_path / "bad.npz", **arrays)
+    back = load_rig(tmp_path / "r.npz").embedding
+    np.testing.assert_array_equal(back.view_offsets, embedding.view_offsets)
+    np.testing.assert_array_equal(back.view_scores, embedding.view_scores)
+    bad = dict(arrays, landmark_view_offsets=np.zeros((3, 3, L, 3)))  # a grid of 3 x 2 directions, offsets for 3 x 3
+    np.savez(tmp_path / "bad.npz", **bad)
     with pytest.raises(RigFormatError, match="cannot read rig file.*view grid is damaged"):
+        load_rig(tmp_path / "bad.npz")
+    bad = dict(arrays, landmark_view_scores=np.zeros((2, 2, 1)))  # scores for 2 x 2 directions
+    np.savez(tmp_path / "bad.npz", **bad)
+    with pytest.raises(RigFormatError, match="cannot read rig file.*view scores do not match"):
         load_rig(tmp_path / "bad.npz")
 
 
