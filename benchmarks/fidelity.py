@@ -13,7 +13,8 @@ render. Over the channels the performer works (MediaPipe's score on the input ha
 standard deviation above 0.05):
 - agreement: Pearson r between physrig's weight and MediaPipe's score of the input;
 - cycle: MediaPipe's score of the render against its score of the input (r, and the mean
-  absolute difference);
+  absolute difference; that also with each side measured from its median over the neutral
+  frames physrig calibrated on, which leaves out the performer's resting face);
 - L-R gap: |r_Left - r_Right| of the agreement for each Left/Right pair with a side worked;
 - a contact sheet (input | render at 8 moments) in --out.
 Medians over channels, per clip. Then the rendered neutral default head as MediaPipe reads
@@ -128,6 +129,15 @@ def real_clip(py, task, clip: Path, work: Path, prior: list[str]) -> dict:
     agree = {k: pearson(ours[k][:n], seen[k][:n]) for k in seen if k in ours}
     cyc = {k: pearson(cycle[k][:n], seen[k][:n]) for k in active}
     mae = {k: float(np.nanmean(np.abs(cycle[k][:n] - seen[k][:n]))) for k in active}
+    # The same, each side measured from its own reading of the performer's neutral frames
+    # (those physrig calibrated on): what is left when the performer's resting face (brows
+    # that read raised at rest) is not asked of the character.
+    rest = np.array([f for f in report["fit"].get("calibration_frames", []) if f < n], dtype=int)
+    if len(rest):
+        rest_mae = {k: float(np.nanmean(np.abs((cycle[k][:n] - np.nanmedian(cycle[k][rest]))
+                                               - (seen[k][:n] - np.nanmedian(seen[k][rest]))))) for k in active}
+    else:
+        rest_mae = dict(mae)
     gaps = {}
     for k in active:
         other = pair(k)
@@ -135,14 +145,14 @@ def real_clip(py, task, clip: Path, work: Path, prior: list[str]) -> dict:
             gaps[k.replace("Left", "").replace("Right", "")] = abs(agree[k] - agree[other])
     contact_sheet(clip, render, work / f"{clip.stem}_sheet.png")
     return {"clip": clip.stem, "active": active, "agree": {k: agree[k] for k in active}, "cycle": cyc, "mae": mae,
-            "gaps": gaps, "rtf": report["realtime_factor"], "frames": n}
+            "gaps": gaps, "rtf": report["realtime_factor"], "frames": n, "rest_mae": rest_mae}
 
 
 def print_clip(r: dict) -> None:
     med = lambda d: float(np.median(list(d.values()))) if d else float("nan")  # noqa: E731
     print(f"{r['clip']:12s} {r['frames']:5d} frames, {len(r['active']):2d} active: agreement r {med(r['agree']):.2f}, "
-          f"cycle r {med(r['cycle']):.2f}, cycle MAE {np.mean(list(r['mae'].values())):.3f}, "
-          f"L-R gap {med(r['gaps']):.2f}; animate RTF {r['rtf']:.2f}", flush=True)
+          f"cycle r {med(r['cycle']):.2f}, cycle MAE {np.mean(list(r['mae'].values())):.3f} "
+          f"(from each side's rest {np.mean(list(r['rest_mae'].values())):.3f}), L-R gap {med(r['gaps']):.2f}; animate RTF {r['rtf']:.2f}", flush=True)
     print("    " + ", ".join(f"{k} {r['agree'][k]:.2f}/{r['cycle'][k]:.2f}/{r['mae'][k]:.2f}" for k in r["active"]))
 
 
@@ -228,7 +238,8 @@ def main() -> None:
             print_clip(results[-1])
         med = lambda key: np.median([np.median(list(r[key].values())) for r in results])  # noqa: E731
         print(f"median over clips: agreement r {med('agree'):.2f}, cycle r {med('cycle'):.2f}, "
-              f"cycle MAE {np.median([np.mean(list(r['mae'].values())) for r in results]):.3f}, "
+              f"cycle MAE {np.median([np.mean(list(r['mae'].values())) for r in results]):.3f} (from each side's "
+              f"rest {np.median([np.mean(list(r['rest_mae'].values())) for r in results]):.3f}), "
               f"L-R gap {med('gaps'):.2f}; contact sheets in {args.out}")
     neutral_check(py, task, args.out)
     if not args.no_synthetic:
