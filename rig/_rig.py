@@ -262,8 +262,9 @@ class LandmarkEmbedding:
 
 def _view_angles(c: np.ndarray) -> tuple[float, float]:
     """Yaw and pitch (degrees) of the direction to the camera's centre ``c`` (rig space)."""
-    yaw = math.degrees(math.atan2(c[0], c[2]))
-    return yaw, math.degrees(math.asin(max(-1.0, min(1.0, c[1] / max(float(np.linalg.norm(c)), 1e-12)))))
+    x, y, z = float(c[0]), float(c[1]), float(c[2])
+    yaw = math.degrees(math.atan2(x, z))
+    return yaw, math.degrees(math.asin(max(-1.0, min(1.0, y / max(math.sqrt(x * x + y * y + z * z), 1e-12)))))
 
 
 def _padded(T: np.ndarray) -> np.ndarray:
