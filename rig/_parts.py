@@ -173,11 +173,11 @@ def rigid_parts(source: Rig, target: Rig, plan: PartPlan, D: np.ndarray, A: np.n
 def follow_skin(target: Rig, plan: PartPlan, deltas: np.ndarray, root_gap: float = 0.001) -> np.ndarray:
     """``deltas`` with the lash and attach parts' rows moving with the target's skin parts: an
     attach vertex (a film on the skin) as its nearest skin point; a lash vertex as the skin
-    point under the root nearest it (its piece's vertices no more than ``root_gap`` metres
-    farther from the skin than the piece's nearest), so a strand keeps its shape as the lid
-    carries it."""
-    from scipy.spatial import cKDTree
-
+    point under the root nearest it along the skin (its piece's vertices no more than
+    ``root_gap`` metres farther from the skin than the piece's nearest; the distance taken
+    across the skin's normal there, since a strand stands off the skin: its tip may lie
+    nearer a neighbouring strand's root than its own), so a strand keeps its shape as the
+    lid carries it."""
     follow = plan.vertices(target, ("lash", "attach"))
     skin_faces = np.flatnonzero(np.isin(target.face_part, [k for k, r in enumerate(plan.role) if r == "skin"]))
     out = np.array(deltas, copy=True)
@@ -192,9 +192,17 @@ def follow_skin(target: Rig, plan: PartPlan, deltas: np.ndarray, root_gap: float
         piece = pieces(target.faces, target.n_vertices)[1][follow]
         nearest = np.full(piece.max() + 1, np.inf)
         np.minimum.at(nearest, piece[lash], gap[lash])
-        roots = np.flatnonzero(lash & (gap <= nearest[piece] + root_gap))
+        is_root = lash & (gap <= nearest[piece] + root_gap)
+        a, b, c = (target.neutral[corners[:, j]] for j in range(3))
+        normal = np.cross(b - a, c - a)
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-30)
         anchor = np.arange(len(follow))
-        anchor[lash] = roots[cKDTree(P[roots]).query(P[lash])[1]]
+        for k in np.unique(piece[lash]):  # a strand's vertices take one of its own roots
+            members = np.flatnonzero(lash & (piece == k))
+            roots = np.flatnonzero(is_root & (piece == k))
+            d = P[members][:, None] - P[roots][None]
+            along = d - np.einsum("mrj,rj->mr", d, normal[roots])[..., None] * normal[roots]
+            anchor[members] = roots[np.argmin(np.linalg.norm(along, axis=2), axis=1)]
         corners, bary = corners[anchor], bary[anchor]
     out[:, follow] = np.einsum("nc,kncj->knj", bary, deltas[:, corners])
     return out
