@@ -234,7 +234,7 @@ def _triangulate(views, surface: np.ndarray) -> np.ndarray:
 
 
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 6
+EMBEDDING_RECIPE = 7
 
 
 def cached_embedding(rig, directory: Path):

@@ -43,6 +43,12 @@ MOUTH_SHADE_START = 0.004
 MOUTH_SHADE_RANGE = 0.012
 MOUTH_SHADE_FLOOR = 0.15
 TEETH_LIT = 0.003
+#: The iris's and the pupil's radius, as fractions of the eye texture's width (the eyeball's):
+#: on the default head, whose eyeballs are 30 mm across, a human iris 12 mm across and a
+#: pupil 4 mm across. (An iris half the eyeball's width, 14 mm there, filled the eye's opening
+#: from lid to lid, which MediaPipe's network read as a squint.)
+IRIS_RADIUS = 0.20
+PUPIL_RADIUS = 0.07
 #: The deepest skin the mouth's shade reaches (metres behind the lips): beyond it, the back
 #: of the head, which lies inside the lips' outline seen from the front.
 MOUTH_DEPTH = 0.08
@@ -51,20 +57,20 @@ MOUTH_DEPTH = 0.08
 def iris_texture(size: int = 256) -> np.ndarray:
     """An eye texture for a front planar projection: sclera, iris, pupil (uint8 RGB, (size, size, 3)).
 
-    The iris spans radius 0.25 of the texture (about half the eyeball's radius, as in a
-    human eye: iris 12 mm across, eyeball 24 mm).
+    The texture spans the eyeball's width (:func:`eye_texcoords`); the iris's radius is
+    :data:`IRIS_RADIUS` of it and the pupil's :data:`PUPIL_RADIUS`.
     """
     y, x = np.mgrid[0:size, 0:size]
     r = np.hypot(x - size / 2 + 0.5, y - size / 2 + 0.5) / size
     theta = np.arctan2(y - size / 2, x - size / 2)
     img = np.empty((size, size, 3))
     img[:] = (0.93, 0.91, 0.88)
-    iris = r < 0.25
+    iris = r < IRIS_RADIUS
     streaks = 0.85 + 0.15 * np.cos(theta * 37) * np.cos(theta * 11)
-    shade = (0.30 + 0.25 * (r / 0.25)) * streaks
+    shade = (0.30 + 0.25 * (r / IRIS_RADIUS)) * streaks
     img[iris] = np.stack([0.45 * shade, 0.30 * shade, 0.16 * shade], axis=-1)[iris]
-    img[(r > 0.23) & iris] *= 0.5  # limbal ring
-    img[r < 0.10] = (0.02, 0.02, 0.02)
+    img[(r > IRIS_RADIUS - 0.02) & iris] *= 0.5  # limbal ring
+    img[r < PUPIL_RADIUS] = (0.02, 0.02, 0.02)
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
