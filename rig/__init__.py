@@ -24,7 +24,7 @@ from rig._modes import natural, tune
 from rig._physics import PhysicsLayer
 from rig._physics_file import PhysicsSettings, read_physics, settings_from_json, write_physics
 from rig._physrig import PhysicalRigging, beta_map
-from rig._rig import ROLES, LandmarkEmbedding, Rig, arkit_names, part_material, part_role
+from rig._rig import ROLES, LandmarkEmbedding, Rig, arkit_names, mirror_index, part_material, part_role
 from rig._secondary import SecondaryMotion, face_boundary, paint_boundary
 from rig._shapes import belly, icosphere
 from rig._solve import (
@@ -80,6 +80,7 @@ __all__ = [
     "TetMesh",
     "VertexNormals",
     "arkit_names",
+    "mirror_index",
     "belly",
     "beta_map",
     "boundary_faces",

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from physrig import NoFaceError, RigFormatError
-from rig._rig import LandmarkEmbedding, Rig
+from rig._rig import LandmarkEmbedding, Rig, mirror_index
 
 
 def bounded_qp(H: np.ndarray, g: np.ndarray, x0: np.ndarray, lo=0.0, hi=1.0, max_iter: int = 200) -> np.ndarray:
@@ -204,6 +204,7 @@ class SubspaceFitter:
         self.basis = emb.basis(self.rig)
         self.embedding = emb
         self._score_views = emb.score_view_table()
+        self._mirror = mirror_index(self.rig.names)
         w = np.ones(len(self.base))
         if emb.contour is not None:
             w[emb.contour] = self.options.contour_weight
@@ -307,7 +308,7 @@ class SubspaceFitter:
             aim = np.asarray(scores, dtype=np.float64) - emb.score_view(R, t, self._score_views)
             if self.rest_scores is not None:
                 aim = from_rest(aim, self.rest_scores)
-            aim = emb.score_targets(np.clip(aim, 0.0, 1.0))
+            aim = emb.score_targets(np.clip(aim, 0.0, 1.0), self._mirror)
             known = np.isfinite(aim)
             prior[6:][known] += opts.learned
             target[6:][known] += opts.learned * aim[known]

@@ -25,6 +25,18 @@ def arkit_names() -> list[str]:
     return list(json.loads(text)["names"])
 
 
+def mirror_index(names) -> np.ndarray:
+    """For each of the shape ``names``, the index of its other side (``...Left`` and
+    ``...Right``), or its own where it has none (int64, (K,))."""
+    index = {n: i for i, n in enumerate(names)}
+    out = np.arange(len(names), dtype=np.int64)
+    for i, n in enumerate(names):
+        for side, other in (("Left", "Right"), ("Right", "Left")):
+            if n.endswith(side):
+                out[i] = index.get(n[:-len(side)] + other, i)
+    return out
+
+
 #: What a part is, from words in its name (first match wins): hair-like strands and the
 #: lids' wet films follow the skin; then eyes, teeth (gums with them), tongue, skin.
 _ROLE_WORDS = (
@@ -138,13 +150,16 @@ class LandmarkEmbedding:
                                              or self.view_scores.shape[:2] != self.view_offsets.shape[:2]):
             raise RigFormatError("the landmark embedding's view scores do not match its view grid")
 
-    def score_targets(self, scores: np.ndarray) -> np.ndarray:
+    def score_targets(self, scores: np.ndarray, mirror: np.ndarray | None = None) -> np.ndarray:
         """The weights (K,) at which the network would read this rig as it read the
         performer, to first order: ``scores`` (K,), each measured from the performer's
         neutral (0 neutral, 1 full), scaled by the span the shape's score could rise
         (1 less its reading of the rig's neutral) over the span it does rise from weight 0
         to 1 (at most weight 1). A shape whose reading rises less than
-        :attr:`MIN_SCORE_RISE` (or one not measured) keeps its score; NaN stays NaN.
+        :attr:`MIN_SCORE_RISE` (or one not measured) keeps its score; NaN stays NaN. With
+        ``mirror`` (:func:`mirror_index`), a Left/Right pair is judged by the mean of its
+        two rises, so that both sides are treated alike (each still scaled by its own, and
+        neither where one side rises less than half the threshold).
 
         The measured curve is not inverted point by point: the network reads most shapes
         convexly (little until half weight), and its inverse there would turn a reading's
@@ -153,8 +168,12 @@ class LandmarkEmbedding:
             return scores
         rest, top = self.score_response
         rise = top - rest
+        judged = rise
+        if mirror is not None:
+            faint = np.minimum(rise, rise[mirror]) < self.MIN_SCORE_RISE / 2
+            judged = np.where(faint, np.minimum(rise, rise[mirror]), (rise + rise[mirror]) / 2)
         out = np.array(scores, dtype=np.float64)
-        read = np.isfinite(scores) & (rise >= self.MIN_SCORE_RISE)
+        read = np.isfinite(scores) & (judged >= self.MIN_SCORE_RISE)
         out[read] = np.minimum(1.0, scores[read] * (1.0 - rest[read]) / rise[read])
         return out
 

@@ -162,6 +162,30 @@ def test_score_targets_rescale_by_the_measured_response():
         LandmarkEmbedding(np.zeros(L, np.int64), np.full((L, 3), 1 / 3), np.ones(L, bool), score_response=response[:1])
 
 
+def test_score_targets_treat_both_sides_of_a_pair_alike():
+    """Given each shape's other side, a Left/Right pair is rescaled or kept as one, by the
+    mean of its two rises (each side by its own rise): the network reads the default
+    head's left squint rising 0.32 and its right 0.18, and judged apart only the left was
+    tripled. A pair one of whose sides hardly rises is kept on both."""
+    from rig import LandmarkEmbedding, mirror_index
+
+    names = ["eyeSquintLeft", "eyeSquintRight", "eyeBlinkLeft", "eyeBlinkRight", "browOuterUpLeft",
+             "browOuterUpRight", "jawOpen"]
+    mirror = mirror_index(names)
+    assert mirror.tolist() == [1, 0, 3, 2, 5, 4, 6]
+    response = np.array([[0.18, 0.06, 0.0, 0.0, 0.0, 0.0, 0.0],
+                         [0.50, 0.24, 0.6, 0.4, 0.7, 0.1, 0.8]])
+    L = 3
+    emb = LandmarkEmbedding(np.zeros(L, np.int64), np.full((L, 3), 1 / 3), np.ones(L, bool), score_response=response)
+    scores = np.full(len(names), 0.2)
+    apart, paired = emb.score_targets(scores), emb.score_targets(scores, mirror)
+    assert apart[0] == pytest.approx(0.2 * 0.82 / 0.32) and apart[1] == 0.2  # judged apart: one side rescaled
+    assert paired[:2].tolist() == [0.2, 0.2]  # mean rise 0.25: both kept
+    assert paired[2:4] == pytest.approx([0.2 / 0.6, 0.2 / 0.4])  # mean 0.5: both rescaled, each by its own
+    assert paired[4:6].tolist() == [0.2, 0.2]  # the right brow rises 0.1: both kept
+    assert paired[6] == pytest.approx(0.25)  # no other side: judged alone
+
+
 def test_the_command_line_names_the_fits_default_pull():
     from pipeline._parser import _NETWORK_PRIOR_HELP
 
