@@ -124,6 +124,19 @@ def _stage(name: str):
         raise named_error(StageError(name, exc)) from None
 
 
+def solve_key(track_key: str, config: AnimateConfig) -> str:
+    """The stage cache's key of the solve of the track ``track_key`` with ``config``'s
+    settings, by this solver (:data:`rig.SOLVER_REVISION`) on this default head."""
+    import rig
+    from pipeline._assets import default_rig_path
+    from pipeline._cache import cache_key, hash_file
+    from pipeline._embed import EMBEDDING_RECIPE
+
+    c = config
+    return cache_key("solve", track_key, rig.SOLVER_REVISION, hash_file(default_rig_path()), EMBEDDING_RECIPE,
+                     c.focal, c.neutral, c.calibrate, rig.fit_options(c.network_prior))
+
+
 def _ranges(indices: list[int]) -> list[list[int]]:
     """Runs of consecutive integers as ``[first, last]`` pairs."""
     out: list[list[int]] = []
@@ -173,10 +186,9 @@ class AnimateRun:
         None when sequential) and find what the cache holds."""
         from physrig.io import partial_path
         from physrig.paths import cache_home, face_models_fingerprint
-        from pipeline._assets import default_rig_path
         from pipeline._cache import StageCache, cache_key, hash_file
         from pipeline._character import load_character
-        from pipeline._embed import EMBEDDING_RECIPE, default_embedded_rig
+        from pipeline._embed import default_embedded_rig
         from pipeline._present import PresentSpec
         from render import even_size, has_audio
         from rig import OnlineSolver, PhysicsLayer, face_paint, fit_options, primitive_vertices
@@ -235,8 +247,7 @@ class AnimateRun:
         self.tracker_options = FaceTrackerOptions(threads=1, spin=False)
         self.track_key = cache_key("track", __version__, TRACKER_REVISION, hash_file(self.video), c.start, c.end,
                                    repr(replace(self.tracker_options, model_dir=None)), face_models_fingerprint())
-        self.solve_key = cache_key("solve", self.track_key, hash_file(default_rig_path()), EMBEDDING_RECIPE, c.focal,
-                                   c.neutral, c.calibrate, fit_options(c.network_prior))
+        self.solve_key = solve_key(self.track_key, c)
         self.cached_track = self.cache.landmarks(self.track_key)
         self.cached_solve = self.cache.load("solve", self.solve_key) if self.cached_track is not None else None
         if self.cached_track is None:

@@ -28,6 +28,7 @@ from rig._rig import ROLES, LandmarkEmbedding, Rig, arkit_names, mirror_index, p
 from rig._secondary import SecondaryMotion, face_boundary, paint_boundary
 from rig._shapes import belly, icosphere
 from rig._solve import (
+    SOLVER_REVISION,
     OnlineSolver,
     Performance,
     calibrate,
@@ -52,6 +53,7 @@ from rig._tetra import (
 
 __all__ = [
     "ROLES",
+    "SOLVER_REVISION",
     "Animation",
     "CloneOptions",
     "CloneResult",

@@ -19,6 +19,10 @@ from physrig import NoFaceError, RigFormatError
 from rig._fit import FitOptions, FrameFit, SubspaceFitter
 from rig._gaze import gaze as eye_gaze
 
+#: Bumped when a solve's results change for the same track and rig (the stage cache's solves
+#: made by an older solver are not reused).
+SOLVER_REVISION = 1
+
 
 @dataclass(frozen=True)
 class Performance:

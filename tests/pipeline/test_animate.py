@@ -245,3 +245,17 @@ def test_bad_input_names_the_stage(physrig, clip, tmp_path):
     assert_clean_failure(physrig("animate", clip / "video.mp4", "-o", tmp_path / "o.mp4", "--stiffness", "-1"),
                          "must be positive")
     assert not (tmp_path / "o.mp4").exists()
+
+
+def test_a_solve_cached_by_another_solver_is_not_reused(monkeypatch):
+    """The solve's cache key names the solver's revision: a solve cached before the solver
+    changed its results is not read back; the same settings give the same key."""
+    import rig
+    from pipeline._animate import AnimateConfig, solve_key
+
+    config = AnimateConfig(REPO / "clip.mp4")
+    key = solve_key("track", config)
+    assert solve_key("track", config) == key
+    assert solve_key("track", AnimateConfig(REPO / "clip.mp4", focal=900.0)) != key
+    monkeypatch.setattr(rig, "SOLVER_REVISION", rig.SOLVER_REVISION + 1)
+    assert solve_key("track", config) != key
