@@ -138,7 +138,7 @@ def _animate_options(an: argparse.ArgumentParser, exports: bool = True) -> None:
     an.add_argument("--end", type=_positive(float), default=None, help="seconds into the video to stop%(default).0s")
     an.add_argument("--focal", type=_positive(float), default=None, help="focal length in pixels (default: estimated)%(default).0s")
     an.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
-                    help="seconds of neutral face for the calibration (default: the least expressive second of the first two)%(default).0s")
+                    help="seconds of neutral face for the calibration (default: the least expressive second's worth of frames of the first two seconds)%(default).0s")
     an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
     an.add_argument("--network-prior", type=_non_negative(float), default=None, metavar="NU", help=_NETWORK_PRIOR_HELP)
     an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache (tracks, solves, "
@@ -223,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--focal", type=_positive(float), default=None,
                     help="focal length in pixels (default: estimated from the data)%(default).0s")
     so.add_argument("--neutral", type=_interval, default=None, metavar="START:END",
-                    help="seconds of neutral face for the calibration (default: the least expressive second)%(default).0s")
+                    help="seconds of neutral face for the calibration (default: the least expressive second's worth of frames)%(default).0s")
     so.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
     so.add_argument("--network-prior", type=_non_negative(float), default=None, metavar="NU", help=_NETWORK_PRIOR_HELP)
 

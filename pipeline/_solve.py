@@ -26,7 +26,7 @@ class SolveConfig:
     focal : float or None
         Focal length, pixels; None estimates it.
     neutral : (float, float) or None
-        Seconds of neutral face for the actor calibration; None: the least expressive second.
+        Seconds of neutral face for the actor calibration; None: the least expressive second's worth of frames.
     calibrate : bool
         Calibrate the performer against the rig.
     network_prior : float

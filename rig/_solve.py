@@ -1,7 +1,7 @@
 """Solving a performance: a track's landmarks to head pose and blendshape weights per frame.
 
 The camera's focal length is estimated once from the data (or given); the performer is
-calibrated against the rig on neutral frames (given, or the least expressive second);
+calibrated against the rig on neutral frames (given, or the least expressive second's worth);
 then every present frame is fitted (:class:`rig.SubspaceFitter`), warm-started from the
 last. :func:`solve_track` does it for a whole track, :class:`OnlineSolver` frame by frame
 as a stream delivers them.
@@ -21,7 +21,7 @@ from rig._gaze import gaze as eye_gaze
 
 #: Bumped when a solve's results change for the same track and rig (the stage cache's solves
 #: made by an older solver are not reused).
-SOLVER_REVISION = 1
+SOLVER_REVISION = 2
 
 
 @dataclass(frozen=True)
@@ -248,21 +248,15 @@ def neutral_scores(embedding, scores, poses) -> np.ndarray:
 
 
 def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0) -> np.ndarray:
-    """Frame indices of the ``seconds``-long window with the smallest mean total weight
-    (whole windows only: one that the end of the track cuts short is not compared, unless
-    the track is shorter than ``seconds``)."""
+    """Frame indices (sorted) of the least expressive ``seconds`` of the track: as many
+    frames as that many seconds hold (at the median frame step), those with the smallest
+    total weight, wherever they fall (all frames of a shorter track). A performer who
+    never rests for a whole second still passes through neutral moments, and a contiguous
+    second would carry whatever expression it held into the calibration."""
     total = np.where(np.isfinite(weights).all(axis=1), np.nansum(weights, axis=1), np.inf)
     step = float(np.median(np.diff(timestamps))) if len(timestamps) > 1 else 0.0
-    last_start = max(timestamps[-1] + step - seconds, timestamps[0]) + 1e-9
-    best, best_cost = None, np.inf
-    for i in range(len(total)):
-        if timestamps[i] > last_start and best is not None:
-            break
-        window = np.flatnonzero((timestamps >= timestamps[i]) & (timestamps < timestamps[i] + seconds))
-        cost = total[window].mean()
-        if cost < best_cost:
-            best, best_cost = window, cost
-    return best
+    count = len(total) if not step > 0 else max(1, int(round(seconds / step)))
+    return np.sort(np.argsort(total, kind="stable")[:count])
 
 
 def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, float] | None = None,
@@ -328,8 +322,9 @@ class OnlineSolver:
 
     The focal length and the actor calibration need data: the first ``warmup`` seconds
     (or up to the end of ``neutral``) are held back, the focal length estimated and the
-    performer calibrated on them (the least expressive second within, or ``neutral``),
-    then those frames are fitted and every later one at once, warm-started from the last.
+    performer calibrated on them (on their least expressive second's worth of frames, or
+    ``neutral``), then those frames are fitted and every later one at once, warm-started
+    from the last.
     Results come out in frame order.
 
     Parameters
@@ -341,7 +336,7 @@ class OnlineSolver:
     focal : float or None
         Pixels; None estimates it.
     neutral : (float, float) or None
-        Seconds of neutral face; None finds the least expressive second of the warm-up.
+        Seconds of neutral face; None takes the least expressive second's worth of frames of the warm-up.
     warmup : float
         Seconds held back before fitting starts.
     """

@@ -49,14 +49,20 @@ def test_calibration_removes_the_identity_difference(default_rig):
     assert raw.mean() > 2 * calibrated.mean()
 
 
-def test_the_least_expressive_second_is_a_whole_second():
+def test_the_least_expressive_second_is_gathered_from_the_calmest_frames():
+    """A second's worth of frames (30 at 30 fps), the calmest wherever they fall: two calm
+    moments, a third and two thirds of a second long, make it together; a frame with no
+    face is never taken; a track shorter than a second gives all of it."""
     from rig import least_expressive
 
     ts = np.arange(90) / 30.0
     W = np.full((90, 3), 0.5)
-    W[10:40] = 0.1  # a calm second
-    W[84:] = 0.0  # calmer, but only the last 0.2 s: the end cuts its window short
+    W[5:15] = 0.1
+    W[50:70] = 0.05
+    W[40] = np.nan  # no face
     frames = least_expressive(W, ts)
-    assert (frames[0], frames[-1]) == (10, 39)
-    short = least_expressive(W[:12], ts[:12])  # a track shorter than a second: all of it
-    assert (short[0], short[-1]) == (0, 11)
+    assert frames.tolist() == list(range(5, 15)) + list(range(50, 70))
+    W[6] = np.nan  # one calm frame lost: the next calmest (all 0.5, the earliest) fills in
+    assert least_expressive(W, ts).tolist() == [0] + [5] + list(range(7, 15)) + list(range(50, 70))
+    short = least_expressive(W[:12], ts[:12])
+    assert short.tolist() == list(range(12))
