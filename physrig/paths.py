@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -21,6 +22,29 @@ def face_models_fingerprint() -> str:
     """The face models' manifest (their SHA-256s and recipe), for cache keys; "" if not built."""
     manifest = face_model_dir() / "manifest.json"
     return manifest.read_text() if manifest.is_file() else ""
+
+
+#: physrig's own packages: what :func:`code_fingerprint` reads.
+PACKAGES = ("physrig", "pipeline", "rig", "render", "tracking", "export")
+
+
+@functools.lru_cache(maxsize=None)
+def code_fingerprint(roots: tuple | None = None) -> str:
+    """A SHA-256 of physrig's own code and data (the files under its packages' folders, or
+    under the folders ``roots``, compiled caches aside), for keys of finished outputs: a
+    change that bumps no revision still changes what a command makes from the same input.
+    Read once per process."""
+    import hashlib
+    from importlib.util import find_spec
+
+    if roots is None:
+        roots = [Path(find_spec(name).origin).parent for name in PACKAGES]
+    h = hashlib.sha256()
+    for root in map(Path, roots):
+        for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+            h.update(f"{root.name}/{path.relative_to(root).as_posix()}\0".encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
 
 
 def check_home() -> Path:

@@ -43,7 +43,9 @@ class TakeSpec:
     physics_file: Path | None = None
 
     def key(self) -> str:
-        """What the take's outputs are made from, hashed: the files' contents, the options, physrig's version."""
+        """What the take's outputs are made from, hashed: the files' contents, the options,
+        physrig's version and its code (:func:`physrig.paths.code_fingerprint`)."""
+        from physrig.paths import code_fingerprint
         from pipeline._cache import cache_key, hash_file
 
         files = {"video": hash_file(self.video)}
@@ -54,7 +56,7 @@ class TakeSpec:
         if self.physics_file is not None:
             files["physics"] = hash_file(self.physics_file)
         options = {k: str(v) for k, v in sorted(self.options.items()) if k != "cache"}  # the cache changes no output
-        return cache_key("take", __version__, files, options)
+        return cache_key("take", __version__, code_fingerprint(), files, options)
 
 
 @dataclass(frozen=True)
