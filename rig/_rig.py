@@ -17,6 +17,7 @@ import numpy as np
 
 from physrig import RigFormatError, UnknownExpressionError, UsageError
 from rig._mesh import check_mesh
+from rig._view_grid import grid_spline, padded_grid, view_angles
 
 
 def arkit_names() -> list[str]:
@@ -196,14 +197,14 @@ class LandmarkEmbedding:
         one linearly extrapolated direction on each side of the grid."""
         if self.view_offsets is None:
             return None
-        return _padded(self.view_offsets if rows is None else self.view_offsets[:, :, rows])
+        return padded_grid(self.view_offsets if rows is None else self.view_offsets[:, :, rows])
 
     def score_view_table(self) -> np.ndarray | None:
         """``view_scores`` less the frontal reading, ready for :meth:`score_view` (NaN as 0)."""
         if self.view_scores is None:
             return None
         front = (int(np.argmin(np.abs(self.view_yaw))), int(np.argmin(np.abs(self.view_pitch))))
-        return _padded(np.nan_to_num(self.view_scores - self.view_scores[front]))
+        return padded_grid(np.nan_to_num(self.view_scores - self.view_scores[front]))
 
     def score_view(self, R: np.ndarray, t: np.ndarray, table: np.ndarray | None = None) -> np.ndarray | float:
         """How much more (K,) the blendshape network scores each shape on the rig's neutral
@@ -213,8 +214,8 @@ class LandmarkEmbedding:
         table = self.score_view_table() if table is None else table
         if table is None:
             return 0.0
-        yaw, pitch = _view_angles(-(R.T @ t))
-        return _spline(table, self.view_yaw, self.view_pitch, yaw, pitch, False)[0]
+        yaw, pitch = view_angles(-(R.T @ t))
+        return grid_spline(table, self.view_yaw, self.view_pitch, yaw, pitch, False)[0]
 
     def view_offset(self, R: np.ndarray, t: np.ndarray, table: np.ndarray | None = None,
                     gradient: bool = False):
@@ -232,8 +233,8 @@ class LandmarkEmbedding:
         c = -(R.T @ t)  # the camera's centre, rig space
         rho2 = max(c[0] ** 2 + c[2] ** 2, 1e-24)
         r2 = rho2 + c[1] ** 2
-        yaw, pitch = _view_angles(c)
-        off, d_yaw, d_pitch = _spline(table, self.view_yaw, self.view_pitch, yaw, pitch, gradient)
+        yaw, pitch = view_angles(c)
+        off, d_yaw, d_pitch = grid_spline(table, self.view_yaw, self.view_pitch, yaw, pitch, gradient)
         if not gradient:
             return off
         d_off = np.empty(off.shape + (2,))
@@ -277,53 +278,6 @@ class LandmarkEmbedding:
             return None
         optional = {name: z[f"landmark_{name}"] for name in cls.OPTIONAL if f"landmark_{name}" in z}
         return cls(z["landmark_triangle"], z["landmark_bary"], z["landmark_mask"], **optional)
-
-
-def _view_angles(c: np.ndarray) -> tuple[float, float]:
-    """Yaw and pitch (degrees) of the direction to the camera's centre ``c`` (rig space)."""
-    x, y, z = float(c[0]), float(c[1]), float(c[2])
-    yaw = math.degrees(math.atan2(x, z))
-    return yaw, math.degrees(math.asin(max(-1.0, min(1.0, y / max(math.sqrt(x * x + y * y + z * z), 1e-12)))))
-
-
-def _padded(T: np.ndarray) -> np.ndarray:
-    """A grid table (A, B, ...) padded by one linearly extrapolated direction on each side,
-    as :func:`_spline` reads it."""
-    T = np.concatenate([2 * T[:1] - T[1:2], T, 2 * T[-1:] - T[-2:-1]], axis=0)
-    T = np.concatenate([2 * T[:, :1] - T[:, 1:2], T, 2 * T[:, -1:] - T[:, -2:-1]], axis=1)
-    return np.ascontiguousarray(T)  # rows of the grid are sliced contiguously
-
-
-def _catmull_rom(u: float, h: float) -> np.ndarray:
-    """(2, 4): the four Catmull-Rom weights at ``u`` in [0, 1] (the segment between the
-    middle two of four points ``h`` apart) and their derivatives in position (``u`` / h)."""
-    u2, u3 = u * u, u * u * u
-    return np.array([[0.5 * (-u3 + 2 * u2 - u), 0.5 * (3 * u3 - 5 * u2 + 2), 0.5 * (-3 * u3 + 4 * u2 + u),
-                      0.5 * (u3 - u2)],
-                     [0.5 * (-3 * u2 + 4 * u - 1) / h, 0.5 * (9 * u2 - 10 * u) / h, 0.5 * (-9 * u2 + 8 * u + 1) / h,
-                      0.5 * (3 * u2 - 2 * u) / h]])
-
-
-def _spline(table: np.ndarray, xs: np.ndarray, ys: np.ndarray, x: float, y: float, gradient: bool):
-    """A padded ``table`` (A + 2, B + 2, ...) over the grid ``xs`` (A,) x ``ys`` (B,)
-    interpolated at (x, y) by Catmull-Rom splines, clamped to the grid, and (``gradient``)
-    its derivatives in x and y (0 across a clamped edge); else None for those."""
-    cx, cy = min(max(x, xs[0]), xs[-1]), min(max(y, ys[0]), ys[-1])
-    i = min(int(np.searchsorted(xs, cx, side="right")) - 1, len(xs) - 2)
-    j = min(int(np.searchsorted(ys, cy, side="right")) - 1, len(ys) - 2)
-    hx, hy = xs[i + 1] - xs[i], ys[j + 1] - ys[j]
-    wx = _catmull_rom((cx - xs[i]) / hx, hx)
-    wy = _catmull_rom((cy - ys[j]) / hy, hy)
-    # Along x over the four padded rows i-1 .. i+2 (contiguous), then along y.
-    rows = table[i:i + 4].reshape(4, -1)
-    shape = table.shape[2:]
-    if not gradient:
-        return (wy[0] @ (wx[0] @ rows).reshape(table.shape[1], -1)[j:j + 4]).reshape(shape), None, None
-    along_x = (wx @ rows).reshape(2, table.shape[1], -1)[:, j:j + 4]
-    value = (wy[0] @ along_x[0]).reshape(shape)
-    dx = (wy[0] @ along_x[1]).reshape(shape) if cx == x else np.zeros(shape)
-    dy = (wy[1] @ along_x[0]).reshape(shape) if cy == y else np.zeros(shape)
-    return value, dx, dy
 
 
 @dataclass(frozen=True)
