@@ -204,7 +204,7 @@ class SubspaceFitter:
         self.basis = emb.basis(self.rig)
         self.embedding = emb
         self._score_views = emb.score_view_table()
-        self._mirror = mirror_index(self.rig.names)
+        self._score_scale = emb.score_scale(mirror_index(self.rig.names))  # the same every frame
         w = np.ones(len(self.base))
         if emb.contour is not None:
             w[emb.contour] = self.options.contour_weight
@@ -308,7 +308,7 @@ class SubspaceFitter:
             aim = np.asarray(scores, dtype=np.float64) - emb.score_view(R, t, self._score_views)
             if self.rest_scores is not None:
                 aim = from_rest(aim, self.rest_scores)
-            aim = emb.score_targets(np.clip(aim, 0.0, 1.0), self._mirror)
+            aim = emb.score_targets(np.clip(aim, 0.0, 1.0), scale=self._score_scale)
             known = np.isfinite(aim)
             prior[6:][known] += opts.learned
             target[6:][known] += opts.learned * aim[known]

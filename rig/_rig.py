@@ -151,7 +151,8 @@ class LandmarkEmbedding:
                                              or self.view_scores.shape[:2] != self.view_offsets.shape[:2]):
             raise RigFormatError("the landmark embedding's view scores do not match its view grid")
 
-    def score_targets(self, scores: np.ndarray, mirror: np.ndarray | None = None) -> np.ndarray:
+    def score_targets(self, scores: np.ndarray, mirror: np.ndarray | None = None,
+                      scale: np.ndarray | None = None) -> np.ndarray:
         """The weights (K,) at which the network would read this rig as it read the
         performer, to first order: ``scores`` (K,), each measured from the performer's
         neutral (0 neutral, 1 full), scaled by the span the shape's score could rise
@@ -160,23 +161,33 @@ class LandmarkEmbedding:
         :attr:`MIN_SCORE_RISE` (or one not measured) keeps its score; NaN stays NaN. With
         ``mirror`` (:func:`mirror_index`), a Left/Right pair is judged by the mean of its
         two rises, so that both sides are treated alike (each still scaled by its own, and
-        neither where one side rises less than half the threshold).
+        neither where one side rises less than half the threshold). ``scale``: the
+        :meth:`score_scale` of ``mirror``, where a caller keeps it.
 
         The measured curve is not inverted point by point: the network reads most shapes
         convexly (little until half weight), and its inverse there would turn a reading's
         noise into large weights."""
-        if self.score_response is None:
+        scale = self.score_scale(mirror) if scale is None else scale
+        if scale is None:
             return scores
+        out = np.array(scores, dtype=np.float64)
+        read = np.isfinite(scores) & np.isfinite(scale)
+        out[read] = np.minimum(1.0, scores[read] * scale[read])
+        return out
+
+    def score_scale(self, mirror: np.ndarray | None = None) -> np.ndarray | None:
+        """Each shape's factor (K,) in :meth:`score_targets`, NaN for a shape that keeps
+        its score; None without a measured score response."""
+        if self.score_response is None:
+            return None
         rest, top = self.score_response
         rise = top - rest
         judged = rise
         if mirror is not None:
             faint = np.minimum(rise, rise[mirror]) < self.MIN_SCORE_RISE / 2
             judged = np.where(faint, np.minimum(rise, rise[mirror]), (rise + rise[mirror]) / 2)
-        out = np.array(scores, dtype=np.float64)
-        read = np.isfinite(scores) & (judged >= self.MIN_SCORE_RISE)
-        out[read] = np.minimum(1.0, scores[read] * (1.0 - rest[read]) / rise[read])
-        return out
+        read = judged >= self.MIN_SCORE_RISE
+        return np.where(read, (1.0 - rest) / np.where(read, rise, 1.0), np.nan)
 
     def points(self, V: np.ndarray, F: np.ndarray) -> np.ndarray:
         """The landmarks' surface points (L, 3) on the mesh ``V`` (n, 3) / ``F`` (m, 3)."""
