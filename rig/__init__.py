@@ -19,6 +19,7 @@ from rig._gltf import Animation, primitive_vertices, read_glb, rig_to_gltf, writ
 from rig._makehuman import build_head_rig, parse_target
 from rig._mesh import Mesh, VertexNormals, boundary_loops, face_normals, triangulate, vertex_normals
 from rig._obj import ObjData, parse_obj, read_obj
+from rig._online import OnlineSolver
 from rig._paint import eye_texcoords, face_paint, iris_texture
 from rig._modes import natural, tune
 from rig._physics import PhysicsLayer
@@ -29,7 +30,6 @@ from rig._secondary import SecondaryMotion, face_boundary, paint_boundary
 from rig._shapes import belly, icosphere
 from rig._solve import (
     SOLVER_REVISION,
-    OnlineSolver,
     Performance,
     calibrate,
     estimate_focal,
