@@ -189,7 +189,7 @@ class AnimateRun:
         from pipeline._cache import StageCache, cache_key, hash_file
         from pipeline._character import load_character
         from pipeline._embed import default_embedded_rig
-        from pipeline._present import PresentSpec
+        from pipeline._picture import PresentSpec
         from render import even_size, has_audio
         from rig import OnlineSolver, PhysicsLayer, face_paint, fit_options, primitive_vertices
         from tracking import TRACKER_REVISION, FaceTrackerOptions, VideoSource

@@ -236,9 +236,9 @@ class Simulate:
 
 
 def shot(item: Frame, scale: float):
-    """The picture end's view of a frame (:class:`pipeline._present.Shot`): the left panel
+    """The picture end's view of a frame (:class:`pipeline._picture.Shot`): the left panel
     with its landmarks in panel pixels, the surface and the head's turn as the camera sees it."""
-    from pipeline._present import Shot
+    from pipeline._picture import Shot
 
     rotation = None if item.pose is None else CV_TO_GL @ item.pose[:3, :3]
     landmarks = None if item.landmarks is None or item.rgb is None else (item.landmarks * scale).astype(np.float32)
@@ -248,7 +248,7 @@ def shot(item: Frame, scale: float):
 
 def local_picture(spec, scale: float) -> list[Stage]:
     """Render and encode in this thread (the sequential baseline)."""
-    from pipeline._present import Presenter
+    from pipeline._picture import Presenter
 
     presenter = Presenter(spec)
 
