@@ -75,6 +75,9 @@ class Presenter:
         s = self.spec
         self._renderer = FaceRenderer(s.neutral, s.faces, s.face_part, s.part_names, s.options, depth=False,
                                       paint=s.paint)
+        # llvmpipe compiles its shaders at the first draw: do it now, while the parent still
+        # tracks the warm-up, not when the first frame is waited for.
+        self._renderer.render(s.neutral)
 
     def render(self, shot: Shot) -> np.ndarray:
         """The output frame (height, width, 3) uint8 of ``shot``."""

@@ -184,6 +184,12 @@ class PresenterProcess:
         # llvmpipe rasterizes in the rendering thread itself: its own threads cost more CPU
         # time a frame, and the other stages keep the cores busy anyway.
         env.setdefault("LP_NUM_THREADS", "0")
+        # The child runs BLAS on one thread (threadpoolctl), but OpenBLAS starts its whole pool
+        # as numpy and scipy load it, and those threads' start costs CPU the tracker wants.
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
+        # PyOpenGL's glGetError after every call: a few per cent of a frame, for pyrender's
+        # fixed drawing path (run with the checks on by every in-process render).
+        env.setdefault("PYOPENGL_ERROR_CHECKING", "0")
         self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()),
                                           str(self._panels_fd), str(os.getpid())],
                                          pass_fds=(theirs.fileno(), self._panels_fd), env=env, stdin=subprocess.DEVNULL,
