@@ -63,11 +63,11 @@ class OnlineSolver:
     def _present(landmarks: np.ndarray) -> bool:
         return int(np.isfinite(landmarks).all(axis=1).sum()) >= 6
 
-    def push(self, index: int, timestamp: float, landmarks: np.ndarray,
-             scores: np.ndarray | None = None) -> list[tuple[int, object]]:
+    def push(self, index: int, timestamp: float, landmarks: np.ndarray, scores: np.ndarray | None = None):
         """Add one frame's landmarks (L, 2), NaN when absent, and the blendshape network's
-        scores (K,) in the rig's shape order (or None). Returns the frames fitted now as
-        ``(index, FrameFit or None)`` (None: no face)."""
+        scores (K,) in the rig's shape order (or None). Returns the frames fitted now, an
+        iterable of ``(index, FrameFit or None)`` (None: no face) to take in full before the
+        next push: at the warm-up's end, its held frames, each fitted as it is taken."""
         L = len(self.rig.embedding.triangle)
         if landmarks.shape != (L, 2):
             raise RigFormatError(f"the track has {landmarks.shape[0]} landmarks per frame, the rig's embedding {L}; "
@@ -81,8 +81,8 @@ class OnlineSolver:
             return []
         return [(index, self._fit(landmarks, scores))]
 
-    def finish(self) -> list[tuple[int, object]]:
-        """The frames still held (a clip shorter than the warm-up)."""
+    def finish(self):
+        """The frames still held (a clip shorter than the warm-up), as :meth:`push` gives them."""
         return self._start() if self.fitter is None and self._held else []
 
     def _scan_ahead(self) -> None:
@@ -110,7 +110,7 @@ class OnlineSolver:
             return None
         return self.fitter.fit(np.asarray(landmarks, dtype=np.float64), scores=scores)
 
-    def _start(self) -> list[tuple[int, object]]:
+    def _start(self):
         held, self._held = self._held, []
         landmarks = np.stack([l for _, _, l, _ in held])
         times = np.array([t for _, t, _, _ in held])
@@ -141,4 +141,5 @@ class OnlineSolver:
                 self._rest_scores = neutral_scores(self.rig.embedding, np.stack([s for s, _ in scored]),
                                                    [pose for _, pose in scored])
         self.fitter = SubspaceFitter(self.rig, self.K, options, self.offsets, self._rest_scores)
-        return [(index, self._fit(l, s)) for (index, _, l, s) in held]
+        # Fitted as they are taken: the stages after the solve start on the first of them.
+        return ((index, self._fit(l, s)) for (index, _, l, s) in held)
