@@ -123,6 +123,7 @@ class OnlineSolver:
         self.K = intrinsics(self.focal, width, height)
         options = self.options or FitOptions()
         if self.calibrate_actor and len(present):
+            starts = None
             if self.neutral is not None:
                 frames = np.intersect1d(np.flatnonzero((times >= self.neutral[0]) & (times <= self.neutral[1])), present)
                 if len(frames) == 0:
@@ -131,10 +132,13 @@ class OnlineSolver:
             else:
                 first = SubspaceFitter(self.rig, self.K, options)
                 W0 = np.full((len(held), len(self.rig.names)), np.nan)
+                found = {}
                 for k in present:
-                    W0[k] = first.fit(landmarks[k]).weights
+                    fit = first.fit(landmarks[k])
+                    W0[k], found[k] = fit.weights, (fit.R, fit.t)
                 frames = np.intersect1d(least_expressive(W0, times), present)
-            self.offsets, poses = _calibrate(self.rig, self.K, landmarks, frames)
+                starts = [found[k] for k in frames]
+            self.offsets, poses = _calibrate(self.rig, self.K, landmarks, frames, starts=starts)
             self.calibration_frames = np.array([held[k][0] for k in frames])
             scored = [(held[k][3], pose) for k, pose in zip(frames, poses) if held[k][3] is not None]
             if scored:
