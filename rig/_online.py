@@ -17,11 +17,13 @@ class OnlineSolver:
     """Fits frames as they arrive, for a streaming pipeline (``physrig animate``).
 
     The focal length and the actor calibration need data: the first ``warmup`` seconds
-    (or up to the end of ``neutral``) are held back, the focal length estimated and the
-    performer calibrated on them (on their least expressive second's worth of frames, or
-    ``neutral``), then those frames are fitted and every later one at once, warm-started
-    from the last.
-    Results come out in frame order.
+    (or up to the end of ``neutral``) are held back. The focal length is estimated on the
+    first ``FOCAL_WARMUP`` seconds of them, and from then on each held frame is fitted
+    with its weights free as it arrives (the first pass), all while the rest of the
+    warm-up is still being tracked. At the warm-up's end the performer is calibrated on
+    its least expressive second's worth of frames by that first pass (or on ``neutral``),
+    then the held frames are fitted and every later one at once, warm-started from the
+    last. Results come out in frame order.
 
     Parameters
     ----------
@@ -39,6 +41,8 @@ class OnlineSolver:
 
     #: Give up waiting for faces after this long: fit with a focal guess and no calibration.
     MAX_WAIT = 10.0
+    #: Seconds of the warm-up the focal length is estimated on (all of a shorter one).
+    FOCAL_WARMUP = 1.5
 
     def __init__(self, rig, frame_size, focal: float | None = None, neutral: tuple[float, float] | None = None,
                  calibrate_actor: bool = True, warmup: float = 2.0, options=None):
@@ -50,7 +54,8 @@ class OnlineSolver:
         self.neutral = neutral
         self.calibrate_actor = calibrate_actor
         self.until = neutral[1] if neutral is not None else warmup
-        self.options = options
+        self.focal_until = min(self.FOCAL_WARMUP, self.until)
+        self.options = options or FitOptions()
         self.fitter = None
         self.K = None
         self.offsets = np.zeros((len(rig.embedding.triangle), 3))
@@ -58,6 +63,8 @@ class OnlineSolver:
         self._held: list[tuple[int, float, np.ndarray, np.ndarray | None]] = []
         self._rest_scores: np.ndarray | None = None  # each shape's score on the neutral frames
         self._scan: FocalScan | None = None  # the focal length's scan of the warm-up so far
+        self._first: SubspaceFitter | None = None  # the first pass, once the focal length is known
+        self._found: dict[int, tuple] = {}  # held position -> the first pass's (weights, R, t)
 
     @staticmethod
     def _present(landmarks: np.ndarray) -> bool:
@@ -72,37 +79,64 @@ class OnlineSolver:
         if landmarks.shape != (L, 2):
             raise RigFormatError(f"the track has {landmarks.shape[0]} landmarks per frame, the rig's embedding {L}; "
                                  "track and rig do not match")
-        if self.fitter is None:
-            self._held.append((index, timestamp, np.asarray(landmarks, dtype=np.float64), scores))
-            faces = sum(self._present(l) for _, _, l, _ in self._held)
-            if (timestamp >= self.until and faces >= 6) or timestamp >= self.until + self.MAX_WAIT:
-                return self._start()
+        if self.fitter is not None:
+            return [(index, self._fit(landmarks, scores))]
+        self._held.append((index, timestamp, np.asarray(landmarks, dtype=np.float64), scores))
+        faces = sum(self._present(l) for _, _, l, _ in self._held)
+        if self.K is not None:
+            self._first_pass(len(self._held) - 1)
+        elif self.focal is not None or (timestamp >= self.focal_until and faces >= 6):
+            self._set_focal()
+        else:
             self._scan_ahead()
-            return []
-        return [(index, self._fit(landmarks, scores))]
+        if (timestamp >= self.until and faces >= 6) or timestamp >= self.until + self.MAX_WAIT:
+            return self._start()
+        return []
 
     def finish(self):
         """The frames still held (a clip shorter than the warm-up), as :meth:`push` gives them."""
         return self._start() if self.fitter is None and self._held else []
 
     def _scan_ahead(self) -> None:
-        """Scan the focal length on the newest held frame now if it will be in the warm-up's
-        sample (:func:`focal_sample`), so that the start has only the refinement left: the
-        warm-up ends at the first frame at or past ``until``, which the frame step so far
-        foretells. (A wrong guess, where faces are missing or frames come unevenly, is only
-        scanned in vain; the start scans what the sample really holds.)"""
-        if self.focal is not None or len(self._held) < 2:
+        """Scan the focal length on the newest held frame now if it will be in the focal
+        length's sample (:func:`focal_sample`), so that the estimate has only the refinement
+        left: the sample ends at the first frame at or past ``focal_until``, which the frame
+        step so far foretells. (A wrong guess, where faces are missing or frames come
+        unevenly, is only scanned in vain; the estimate scans what the sample really holds.)"""
+        if len(self._held) < 2:
             return
         first, step = self._held[0][1], self._held[1][1] - self._held[0][1]
         if not step > 0:
             return
-        sample = focal_sample(int(math.ceil((self.until - first) / step - 1e-6)) + 1)
+        sample = focal_sample(int(math.ceil((self.focal_until - first) / step - 1e-6)) + 1)
         for position in (0, 1) if len(self._held) == 2 else (len(self._held) - 1,):
             landmarks = self._held[position][2]
             if position in sample and self._present(landmarks):
                 if self._scan is None:
                     self._scan = FocalScan(self.rig, *self.size)
                 self._scan.scan(position, landmarks)
+
+    def _set_focal(self) -> None:
+        """The focal length (estimated on the frames held so far, unless given), and the
+        first pass over those frames where the calibration will want it."""
+        width, height = self.size
+        if self.focal is None:
+            landmarks = np.stack([l for _, _, l, _ in self._held])
+            present = np.flatnonzero([self._present(l) for l in landmarks])
+            scan = self._scan or FocalScan(self.rig, width, height)
+            self.focal = scan.estimate(landmarks, present) if len(present) else 1.2 * width
+            self._scan = None
+        self.K = intrinsics(self.focal, width, height)
+        if self.calibrate_actor and self.neutral is None:
+            self._first = SubspaceFitter(self.rig, self.K, self.options)
+            for position in range(len(self._held)):
+                self._first_pass(position)
+
+    def _first_pass(self, position: int) -> None:
+        landmarks = self._held[position][2]
+        if self._first is not None and self._present(landmarks):
+            fit = self._first.fit(landmarks)
+            self._found[position] = (fit.weights, fit.R, fit.t)
 
     def _fit(self, landmarks, scores=None):
         if not self._present(landmarks):
@@ -111,17 +145,12 @@ class OnlineSolver:
         return self.fitter.fit(np.asarray(landmarks, dtype=np.float64), scores=scores)
 
     def _start(self):
+        if self.K is None:
+            self._set_focal()
         held, self._held = self._held, []
         landmarks = np.stack([l for _, _, l, _ in held])
         times = np.array([t for _, t, _, _ in held])
         present = np.flatnonzero([self._present(l) for l in landmarks])
-        width, height = self.size
-        if self.focal is None:
-            scan = self._scan or FocalScan(self.rig, width, height)
-            self.focal = scan.estimate(landmarks, present) if len(present) else 1.2 * width
-            self._scan = None
-        self.K = intrinsics(self.focal, width, height)
-        options = self.options or FitOptions()
         if self.calibrate_actor and len(present):
             starts = None
             if self.neutral is not None:
@@ -130,20 +159,18 @@ class OnlineSolver:
                     raise NoFaceError(f"no frame with a face between {self.neutral[0]} s and {self.neutral[1]} s "
                                       "for calibration")
             else:
-                first = SubspaceFitter(self.rig, self.K, options)
                 W0 = np.full((len(held), len(self.rig.names)), np.nan)
-                found = {}
-                for k in present:
-                    fit = first.fit(landmarks[k])
-                    W0[k], found[k] = fit.weights, (fit.R, fit.t)
+                for k, (weights, _, _) in self._found.items():
+                    W0[k] = weights
                 frames = np.intersect1d(least_expressive(W0, times), present)
-                starts = [found[k] for k in frames]
+                starts = [self._found[k][1:] for k in frames]
             self.offsets, poses = _calibrate(self.rig, self.K, landmarks, frames, starts=starts)
             self.calibration_frames = np.array([held[k][0] for k in frames])
             scored = [(held[k][3], pose) for k, pose in zip(frames, poses) if held[k][3] is not None]
             if scored:
                 self._rest_scores = neutral_scores(self.rig.embedding, np.stack([s for s, _ in scored]),
                                                    [pose for _, pose in scored])
-        self.fitter = SubspaceFitter(self.rig, self.K, options, self.offsets, self._rest_scores)
+        self._first, self._found = None, {}
+        self.fitter = SubspaceFitter(self.rig, self.K, self.options, self.offsets, self._rest_scores)
         # Fitted as they are taken: the stages after the solve start on the first of them.
         return ((index, self._fit(l, s)) for (index, _, l, s) in held)

@@ -21,7 +21,7 @@ from rig._gaze import gaze as eye_gaze
 
 #: Bumped when a solve's results change for the same track and rig (the stage cache's solves
 #: made by an older solver are not reused).
-SOLVER_REVISION = 2
+SOLVER_REVISION = 3
 
 
 @dataclass(frozen=True)

@@ -145,9 +145,10 @@ def test_focal_length_is_estimated_from_the_landmarks(chain, rig):
 
 def test_the_streaming_solve_estimates_the_focal_length_of_its_warm_up(chain, rig):
     # OnlineSolver scans its sample frames as they arrive, foretelling which they are from
-    # the frame step. Its focal length must be exactly the one-shot estimate over the frames
-    # it held, whether the guess holds (every frame has a face) or fails (faces missing at
-    # the start shift the sample: those frames are scanned at the warm-up's end).
+    # the frame step. Its focal length must be exactly the one-shot estimate over the
+    # warm-up's first 1.5 s, known by the frame that ends them (not at the warm-up's end,
+    # two seconds in), whether the guess holds (every frame has a face) or fails (faces
+    # missing at the start shift the sample: those frames are scanned at the estimate).
     from rig import OnlineSolver, estimate_focal
 
     d, truth = chain
@@ -156,14 +157,18 @@ def test_the_streaming_solve_estimates_the_focal_length_of_its_warm_up(chain, ri
     landmarks = track.landmarks.astype(np.float64)
     for missing in (0, 7):
         solver = OnlineSolver(rig, (w, h), calibrate_actor=False)
-        held = 0
+        held, known = 0, None
         for k, (t, l) in enumerate(zip(track.timestamps, landmarks)):
             held += 1
-            if solver.push(k, float(t), np.full_like(l, np.nan) if k < missing else l):
+            out = list(solver.push(k, float(t), np.full_like(l, np.nan) if k < missing else l))
+            if known is None and solver.focal is not None:
+                known = held
+            if out:
                 break
-        assert held == 61  # two seconds at 30 fps, and the frame that ends them
-        present = np.arange(missing, held)
-        assert solver.focal == estimate_focal(rig, landmarks[:held], present, w, h)
+        assert known == 46  # 1.5 s at 30 fps, and the frame that ends them
+        assert held == 61  # the warm-up: two seconds, and the frame that ends them
+        present = np.arange(missing, known)
+        assert solver.focal == estimate_focal(rig, landmarks[:known], present, w, h)
 
 
 def test_parabolic_minimum_finds_a_smooth_minimum_in_few_evaluations():
