@@ -81,7 +81,7 @@ def _child(conn, panels_fd: int, parent: int) -> None:
     # the parent starts this process first thing and sends the spec once it has probed the
     # video and loaded the character. They run in a thread so that the spec is read at
     # once (a spec larger than the pipe's buffer would hold the parent up until then).
-    preload = threading.Thread(target=lambda: [importlib.import_module(m) for m in ("cv2", "av", "pyrender", "render")])
+    preload = threading.Thread(target=_preload)
     preload.start()
     try:
         spec = conn.recv()
@@ -138,6 +138,15 @@ def _child(conn, panels_fd: int, parent: int) -> None:
     busy = {name: st.busy for name, st in pipeline.stats.items()}
     times = {name: (st.first, st.last) for name, st in pipeline.stats.items()}
     conn.send(("closed", busy, usage(), times))
+
+
+def _preload() -> None:
+    """The picture end's heavy imports, at a low priority: they have until the first frame
+    is solved, and meanwhile the tracker, which every later stage waits on, wants the cores."""
+    with contextlib.suppress(OSError):  # Linux sets a thread's own nice value; elsewhere it may fail
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+    for module in ("cv2", "av", "pyrender", "render"):
+        importlib.import_module(module)
 
 
 def _watch_start(parent: int, running: threading.Event) -> None:
