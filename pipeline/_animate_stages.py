@@ -10,6 +10,7 @@ keeps as attributes, read by :class:`pipeline._animate.AnimateRun` once the pipe
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -209,16 +210,36 @@ class Solve:
 
 class Simulate:
     """The character's output surface per frame (:class:`rig.PhysicsLayer`, made by ``build()``
-    when the stage's thread starts: beside the tracking, not before it); a frame with no
-    face shows the neutral and restarts the simulation at rest."""
+    in a thread of its own from when the stage's thread starts: beside the tracking and the
+    solve's warm-up, which share the stage's thread, not before them); a frame with no face
+    shows the neutral and restarts the simulation at rest."""
 
     def __init__(self, build, neutral: np.ndarray, fps: float):
         self.build, self.neutral, self.fps = build, neutral, fps
-        self.physics = None
+        self._physics = None
+        self._building: threading.Thread | None = None
+        self._failed: BaseException | None = None
         self._last: float | None = None
 
     def setup(self) -> None:
-        self.physics = self.build()
+        self._building = threading.Thread(target=self._build, name="physics", daemon=True)
+        self._building.start()
+
+    def _build(self) -> None:
+        try:
+            self._physics = self.build()
+        except BaseException as exc:  # noqa: BLE001 - raised in the stage's thread, by its first frame
+            self._failed = exc
+
+    @property
+    def physics(self):
+        """The :class:`rig.PhysicsLayer`, once built (None before the stage has started)."""
+        if self._building is not None:
+            self._building.join()
+            self._building = None
+        if self._failed is not None:
+            raise self._failed
+        return self._physics
 
     def work(self, item: Frame):
         if item.weights is None:
