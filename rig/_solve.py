@@ -79,7 +79,8 @@ def intrinsics(focal: float, width: int, height: int) -> np.ndarray:
 def estimate_focal(rig, landmarks: np.ndarray, frames: np.ndarray, width: int, height: int) -> float:
     """The focal length (pixels) whose fits of ``frames`` leave the least reprojection error:
     a scan over vertical fields of view of 15-90 degrees, then parabolic interpolation in
-    log f to about 1% (golden sections where the scan's best is at its end).
+    log f to about 1% (golden sections where the scan's best is at its end and the cost
+    still falls towards it).
 
     Six frames are fitted at each focal length (:func:`focal_sample`). Only the first scan
     point fits them from EPnP; every later evaluation starts each frame from its fit at the
@@ -142,8 +143,15 @@ class FocalScan:
         i = int(np.argmin(costs))
         if 0 < i < len(logs) - 1:
             return float(math.exp(_parabolic_minimum(cost, logs[i - 1:i + 2], costs[i - 1:i + 2], 0.01)))
-        a, b = logs[max(i - 1, 0)], logs[min(i + 1, len(logs) - 1)]  # the scan's end: golden sections
-        g = (math.sqrt(5) - 1) / 2
+        # The scan's best is at its end: the minimum lies between its last two points, or at
+        # the end itself where the cost still falls towards it.
+        (a, fa), (b, fb) = ((logs[0], costs[0]), (logs[1], costs[1])) if i == 0 else \
+            ((logs[-2], costs[-2]), (logs[-1], costs[-1]))
+        m = (a + b) / 2
+        fm = cost(m)
+        if fm < min(fa, fb):  # bracketed between them: the parabolas, as above
+            return float(math.exp(_parabolic_minimum(cost, [a, m, b], [fa, fm, fb], 0.01)))
+        g = (math.sqrt(5) - 1) / 2  # golden sections
         c, d = b - g * (b - a), a + g * (b - a)
         fc, fd = cost(c), cost(d)
         while b - a > 0.01:
