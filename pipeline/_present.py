@@ -123,7 +123,9 @@ def _child(conn, panels_fd: int, parent: int) -> None:
         conn.send(("done", shot.index))
         yield shot
 
-    pipeline = Pipeline([Stage("render", receive, setup=open_render, close=lambda ok: presenter.close_render()),
+    # The render stage leaves its OpenGL context to the process's end (os._exit, once the
+    # outputs are written and the parent told): deleting it only delayed that message.
+    pipeline = Pipeline([Stage("render", receive, setup=open_render),
                          Stage("encode", encode, setup=presenter.open_encode, close=presenter.close_encode)])
     running.set()  # from here the stages watch the parent and delete their outputs if it goes
     try:
@@ -332,7 +334,7 @@ if __name__ == "__main__":
         _child(Connection(int(sys.argv[1])), int(sys.argv[2]), parent)
     except KeyboardInterrupt:  # SIGTERM: the stages have stopped and deleted their outputs
         os._exit(1)
-    # Everything is written, renamed or deleted and the OpenGL context is gone: the
-    # interpreter's own teardown (pyrender's and OpenGL's modules, which the parent would
-    # wait for) has nothing left to do.
+    # Everything is written, renamed or deleted: the interpreter's own teardown (pyrender's
+    # and OpenGL's modules, which the parent would wait for) has nothing left to do, and the
+    # OpenGL context goes with the process.
     os._exit(0)
