@@ -137,6 +137,15 @@ def solve_key(track_key: str, config: AnimateConfig) -> str:
                      c.focal, c.neutral, c.calibrate, rig.fit_options(c.network_prior))
 
 
+def tracker_options():
+    """The tracker's options here: one thread, not spinning, for each model. The stages run
+    side by side and fill the cores themselves; one thread apiece costs the least CPU time
+    a frame."""
+    from tracking import FaceTrackerOptions
+
+    return FaceTrackerOptions(threads=1, spin=False)
+
+
 def _ranges(indices: list[int]) -> list[list[int]]:
     """Runs of consecutive integers as ``[first, last]`` pairs."""
     out: list[list[int]] = []
@@ -192,7 +201,7 @@ class AnimateRun:
         from pipeline._picture import PresentSpec
         from render import even_size, has_audio
         from rig import OnlineSolver, PhysicsLayer, face_paint, fit_options, primitive_vertices
-        from tracking import TRACKER_REVISION, FaceTrackerOptions, VideoSource
+        from tracking import TRACKER_REVISION, VideoSource
 
         c = self.config
         clock = time.perf_counter()
@@ -242,11 +251,8 @@ class AnimateRun:
         self.timings["setup_s"] = time.perf_counter() - clock
 
         # The track and the solve, from the cache when this video was seen with these settings.
-        # One thread, not spinning, for the models: the stages run side by side and fill the
-        # cores themselves; one thread apiece costs the least CPU time per frame.
-        self.tracker_options = FaceTrackerOptions(threads=1, spin=False)
         self.track_key = cache_key("track", __version__, TRACKER_REVISION, hash_file(self.video), c.start, c.end,
-                                   repr(replace(self.tracker_options, model_dir=None)), face_models_fingerprint())
+                                   repr(replace(tracker_options(), model_dir=None)), face_models_fingerprint())
         self.solve_key = solve_key(self.track_key, c)
         self.cached_track = self.cache.landmarks(self.track_key)
         self.cached_solve = self.cache.load("solve", self.solve_key) if self.cached_track is not None else None
@@ -262,8 +268,7 @@ class AnimateRun:
         from pipeline._stages import Pipeline, Stage
 
         L = len(self.source.embedding.triangle)
-        self.track = Track(self.tracker_options, self.cache, self.track_key, self.cached_track, L, self.panel,
-                           self.scale)
+        self.track = Track(self.tracker, self.cache, self.track_key, self.cached_track, L, self.panel, self.scale)
         self.solve = Solve(self.solver, self.cached_solve, L, self.video)
         self.simulate = Simulate(self.build_physics, self.character.neutral, self.fps)
         picture = local_picture(self.spec, self.scale) if child is None else remote_picture(child, self.scale)
@@ -291,11 +296,16 @@ class AnimateRun:
         ``progress``: a :class:`pipeline._progress.StageProgress` (or None for none).
         """
         from pipeline._present import PresenterProcess
+        from pipeline._stages import Background
+        from tracking import FaceTracker
 
         # The picture end's process starts first, before this one's own heavy imports: its
         # imports (most of a second) come up while the outputs are checked, the video probed,
         # the character loaded and the tracker started; it gets its spec then.
         child = None if self.sequential else PresenterProcess()
+        # The tracker's models load meanwhile too, on the other core (unused where the track
+        # turns out to be cached).
+        self.tracker = Background(lambda: FaceTracker(tracker_options()), "tracker")
         try:  # until the pipeline owns the child (its encode stage closes it), a failure here aborts it
             self._check()
             self._prepare(child)

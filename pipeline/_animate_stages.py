@@ -10,7 +10,6 @@ keeps as attributes, read by :class:`pipeline._animate.AnimateRun` once the pipe
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import numpy as np
 
 from physrig import NoFaceError, RigFormatError
 from physrig.axes import CV_TO_GL
-from pipeline._stages import Stage
+from pipeline._stages import Background, Stage
 from tracking import SCORE_NAMES, scores_for
 
 
@@ -73,7 +72,9 @@ class Track:
 
     Parameters
     ----------
-    options : tracking.FaceTrackerOptions
+    tracker : Background
+        The :class:`tracking.FaceTracker` being made (its models loaded), used only where
+        there is no cached track.
     cache : StageCache
     key : str
         The track's cache key.
@@ -87,8 +88,9 @@ class Track:
         The panel's scale from the input (1: the input as it is).
     """
 
-    def __init__(self, options, cache, key: str, cached, landmarks: int, panel: tuple[int, int] | None, scale: float):
-        self.options, self.cache, self.key, self.cached = options, cache, key, cached
+    def __init__(self, tracker: Background, cache, key: str, cached, landmarks: int, panel: tuple[int, int] | None,
+                 scale: float):
+        self.starting, self.cache, self.key, self.cached = tracker, cache, key, cached
         self.L = landmarks
         self.panel, self.scale = panel, scale
         self.tracker = None
@@ -97,10 +99,8 @@ class Track:
         self.count = 0
 
     def setup(self) -> None:
-        from tracking import FaceTracker
-
         if self.cached is None:
-            self.tracker = FaceTracker(self.options)
+            self.tracker = self.starting.result()
             self.writer = self.cache.landmark_writer(self.key)
 
     def work(self, item: Frame):
@@ -216,30 +216,17 @@ class Simulate:
 
     def __init__(self, build, neutral: np.ndarray, fps: float):
         self.build, self.neutral, self.fps = build, neutral, fps
-        self._physics = None
-        self._building: threading.Thread | None = None
-        self._failed: BaseException | None = None
+        self._building: Background | None = None
         self._last: float | None = None
 
     def setup(self) -> None:
-        self._building = threading.Thread(target=self._build, name="physics", daemon=True)
-        self._building.start()
-
-    def _build(self) -> None:
-        try:
-            self._physics = self.build()
-        except BaseException as exc:  # noqa: BLE001 - raised in the stage's thread, by its first frame
-            self._failed = exc
+        self._building = Background(self.build, "physics")
 
     @property
     def physics(self):
-        """The :class:`rig.PhysicsLayer`, once built (None before the stage has started)."""
-        if self._building is not None:
-            self._building.join()
-            self._building = None
-        if self._failed is not None:
-            raise self._failed
-        return self._physics
+        """The :class:`rig.PhysicsLayer`, once built (None before the stage has started);
+        raises what the build raised."""
+        return None if self._building is None else self._building.result()
 
     def work(self, item: Frame):
         if item.weights is None:

@@ -49,6 +49,29 @@ class StageError(Exception):
         self.error = error
 
 
+class Background:
+    """``make()`` run in a thread of its own from now (a resource a stage will want, made
+    while other work goes on): :meth:`result` waits for it and returns what it made, or
+    raises what it raised."""
+
+    def __init__(self, make: Callable[[], object], name: str):
+        self._made, self._failed = None, None
+        self._thread = threading.Thread(target=self._run, args=(make,), name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self, make) -> None:
+        try:
+            self._made = make()
+        except BaseException as exc:  # noqa: BLE001 - raised again by result(), in the thread that wants it
+            self._failed = exc
+
+    def result(self):
+        self._thread.join()
+        if self._failed is not None:
+            raise self._failed
+        return self._made
+
+
 @dataclass
 class Stage:
     """One stage.

@@ -57,3 +57,33 @@ def test_sequential_baseline_gives_the_same_items():
     log = []
     Pipeline(_stages(log)).run_sequential()
     assert sorted(log) == [0, 2, 4, 6, 8, 10, 12, 14, 16, 18]
+
+
+def test_a_background_make_runs_beside_the_caller_and_hands_on_its_result_or_error():
+    # Background makes a stage's resource (the tracker, the spring mesh) while other work
+    # goes on: make() runs in another thread, before result() is asked for; result() gives
+    # what it made, or raises the very error it raised, in the thread that asks.
+    import threading
+
+    from pipeline._stages import Background
+
+    began = threading.Event()
+    where = []
+
+    def make():
+        where.append(threading.get_ident())
+        began.set()
+        return "made"
+
+    job = Background(make, "test")
+    assert began.wait(5.0)  # started without result() being called
+    assert job.result() == "made" and where[0] != threading.get_ident()
+
+    failure = ValueError("no models")
+
+    def broken():
+        raise failure
+
+    with pytest.raises(ValueError) as caught:
+        Background(broken, "test").result()
+    assert caught.value is failure
