@@ -313,6 +313,7 @@ class AnimateRun:
         except BaseException:
             if child is not None:
                 child.close(keep=False)
+            self.tracker.wait()
             raise
 
         from threadpoolctl import threadpool_limits

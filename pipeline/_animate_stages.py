@@ -133,6 +133,7 @@ class Track:
         yield item
 
     def close(self, ok: bool) -> None:
+        self.starting.wait()  # unused where the track was cached, but still loading, maybe
         if self.tracker is not None:
             self.tracker.close()
         if self.cached is not None:
@@ -221,6 +222,10 @@ class Simulate:
 
     def setup(self) -> None:
         self._building = Background(self.build, "physics")
+
+    def close(self, ok: bool) -> None:
+        if self._building is not None:  # a run that stopped before its first frame here
+            self._building.wait()
 
     @property
     def physics(self):

@@ -71,6 +71,10 @@ class Background:
             raise self._failed
         return self._made
 
+    def wait(self) -> None:
+        """Wait for ``make()`` to end, whatever it made (a run that ends leaves no thread behind)."""
+        self._thread.join()
+
 
 @dataclass
 class Stage:

@@ -62,7 +62,8 @@ def test_sequential_baseline_gives_the_same_items():
 def test_a_background_make_runs_beside_the_caller_and_hands_on_its_result_or_error():
     # Background makes a stage's resource (the tracker, the spring mesh) while other work
     # goes on: make() runs in another thread, before result() is asked for; result() gives
-    # what it made, or raises the very error it raised, in the thread that asks.
+    # what it made, or raises the very error it raised, in the thread that asks; wait()
+    # only waits.
     import threading
 
     from pipeline._stages import Background
@@ -84,6 +85,8 @@ def test_a_background_make_runs_beside_the_caller_and_hands_on_its_result_or_err
     def broken():
         raise failure
 
+    job = Background(broken, "test")
+    job.wait()  # only waits: a run that ends on another error does not raise this one
     with pytest.raises(ValueError) as caught:
-        Background(broken, "test").result()
+        job.result()
     assert caught.value is failure
