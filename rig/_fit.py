@@ -343,7 +343,11 @@ class SubspaceFitter:
                 J[:, :, 6:] = JR @ B
             if d_off is not None:  # the pose moves the camera's centre c = -Rᵀt: dc/dω = -Rᵀ[t]×, dc/dt = -Rᵀ
                 d_pose = d_angles @ np.hstack([-R.T @ _skew(t), -R.T])  # (2, 6): yaw and pitch
-                J[:, :, :6] += (JR @ d_off) @ d_pose
+                # JR @ d_off, (n, 2, 3) by (n, 3, 2), summed out by hand: numpy's stacked
+                # matmul of tiny matrices costs more than the three products.
+                JO = JR[:, :, 0, None] * d_off[:, None, 0] + JR[:, :, 1, None] * d_off[:, None, 1] \
+                    + JR[:, :, 2, None] * d_off[:, None, 2]
+                J[:, :, :6] += (JO.reshape(-1, 2) @ d_pose).reshape(n, 2, 6)
             J = J.reshape(-1, n_var)
             J *= 1.0 / scale
             r = ((u - lsel) / scale).reshape(-1)
