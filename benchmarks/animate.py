@@ -5,6 +5,9 @@ other in one thread (``--sequential``, the sum), in one run.
 
     .venv/bin/python benchmarks/animate.py [--seconds 4 10] [--runs 3]
     .venv/bin/python benchmarks/animate.py --seconds 120 --runs 1   # a long clip
+    .venv/bin/python benchmarks/animate.py --clips ../shared/footage/*.mp4 [--layout render]
+
+``--clips`` times real videos instead of the synthetic clip (their own size and rate).
 
 Each run starts with the track and solve caches emptied (so it tracks and fits), and the
 two modes alternate. Prints medians over the runs for each clip length: per stage, its
@@ -34,13 +37,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-def run_command(clip: Path, out: Path, sequential: bool) -> tuple[float, dict]:
+def run_command(clip: Path, out: Path, sequential: bool, layout: str) -> tuple[float, dict]:
     from physrig.paths import cache_home
 
     cache = cache_home() / "animate"
     for entry in list(cache.glob("track-*")) + list(cache.glob("solve-*")):
         entry.unlink()
-    cmd = [sys.executable, "-m", "pipeline", "animate", str(clip), "-o", str(out)] + (["--sequential"] if sequential else [])
+    cmd = [sys.executable, "-m", "pipeline", "animate", str(clip), "-o", str(out), "--layout", layout] + \
+        (["--sequential"] if sequential else [])
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -53,22 +57,29 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, nargs="+", default=[4.0, 10.0], help="clip lengths")
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--clips", type=Path, nargs="+", help="real videos to time instead of the synthetic clip")
+    ap.add_argument("--layout", choices=["side-by-side", "render"], default="side-by-side",
+                    help="animate's layout (default: its own default, side-by-side)")
     args = ap.parse_args()
     from pipeline import SynthConfig, run_synth
 
     work = Path(tempfile.mkdtemp())
-    print(f"{os.cpu_count()} cores; 640x480 at 30 fps, physics and side-by-side on; medians of {args.runs} runs")
-    for seconds in args.seconds:
-        clip = run_synth(SynthConfig(output=work / f"clip{seconds:g}", seconds=seconds, neutral_seconds=1.0, seed=5))
+    what = "the given videos" if args.clips else "640x480 at 30 fps"
+    print(f"{os.cpu_count()} cores; {what}, physics on, layout {args.layout}; medians of {args.runs} runs")
+    clips = [(p.name, p) for p in args.clips] if args.clips else \
+        [(f"{s:g} s clip", run_synth(SynthConfig(output=work / f"clip{s:g}", seconds=s, neutral_seconds=1.0,
+                                                 seed=5)) / "video.mp4") for s in args.seconds]
+    for name, clip in clips:
         results = {"sequential": [], "concurrent": []}
         for run in range(args.runs):
             for mode in ("sequential", "concurrent"):
-                wall, report = run_command(clip / "video.mp4", work / f"{mode}.mp4", mode == "sequential")
+                wall, report = run_command(clip, work / f"{mode}.mp4", mode == "sequential", args.layout)
                 results[mode].append((wall, report))
-                print(f"  {seconds:g} s clip, run {run + 1} {mode:10s}: wall {wall:.2f} s, "
+                print(f"  {name}, run {run + 1} {mode:10s}: wall {wall:.2f} s, "
                       f"real-time factor {report['duration_s'] / wall:.2f}", flush=True)
         stages = list(results["sequential"][0][1]["stages"])
-        print(f"\n{seconds:g} s clip ({results['sequential'][0][1]['frames']} frames)")
+        seconds = results["sequential"][0][1]["duration_s"]
+        print(f"\n{name} ({results['sequential'][0][1]['frames']} frames, {seconds:.2f} s)")
         print(f"{'stage':10s} {'sequential':>12s} {'concurrent':>12s}   (busy ms per frame)")
         for name in stages:
             s = statistics.median(r["stages"][name]["ms_per_frame"] for _, r in results["sequential"])
