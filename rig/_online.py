@@ -61,6 +61,7 @@ class OnlineSolver:
         self.offsets = np.zeros((len(rig.embedding.triangle), 3))
         self.calibration_frames = np.zeros(0, dtype=np.int64)
         self._held: list[tuple[int, float, np.ndarray, np.ndarray | None]] = []
+        self._faces = 0  # how many of the held frames have a face
         self._rest_scores: np.ndarray | None = None  # each shape's score on the neutral frames
         self._scan: FocalScan | None = None  # the focal length's scan of the warm-up so far
         self._first: SubspaceFitter | None = None  # the first pass, once the focal length is known
@@ -82,7 +83,8 @@ class OnlineSolver:
         if self.fitter is not None:
             return [(index, self._fit(landmarks, scores))]
         self._held.append((index, timestamp, np.asarray(landmarks, dtype=np.float64), scores))
-        faces = sum(self._present(l) for _, _, l, _ in self._held)
+        self._faces += self._present(landmarks)
+        faces = self._faces
         if self.K is not None:
             self._first_pass(len(self._held) - 1)
         elif self.focal is not None or (timestamp >= self.focal_until and faces >= 6):
