@@ -7,7 +7,9 @@ turn over at full weight: a fold, lit back to front in every render. Such a shap
 is smoothed where it folds: the flipped triangles' corners and their neighbours take a
 step towards the mean motion of their neighbours, the neighbourhood growing by a ring
 every few rounds while a fold persists, until no triangle is turned over or the rounds
-run out. Everywhere else the motion is left exactly as transferred.
+run out (a shape then left with more folds than some round had goes back to that round:
+at a pressed mouth's corner the widening smoothing can turn more over than it rights).
+Everywhere else the motion is left exactly as transferred.
 
 Cloning (:func:`unfold_clone`) smooths every fold of a shape whose source folds nothing on
 its own mesh. A shape that folds on the source too (a closing lid, pressed lips) keeps the
@@ -131,6 +133,7 @@ def _unfold(mesh: _Surface, deltas, keep=None, rounds: int = ROUNDS, allowed=Non
         count, most = (-1, -1.0) if allowed is None else allowed[k]
         turned = mesh.turned(D)
         flipped = turned & ~own
+        best = (int(flipped.sum()), D.copy())
         for r in range(rounds):
             if not flipped.any() or flipped.sum() <= count or mesh.share[flipped].sum() <= most:
                 break
@@ -144,6 +147,11 @@ def _unfold(mesh: _Surface, deltas, keep=None, rounds: int = ROUNDS, allowed=Non
             moved = np.unique(mesh.incident[rows].indices)  # only their triangles can have turned
             turned[moved] = mesh.turned(D, moved)
             flipped = turned & ~own
+            if flipped.sum() < best[0]:
+                best = (int(flipped.sum()), D.copy())
+        if flipped.sum() > best[0]:
+            D[:] = best[1]
+            flipped = mesh.turned(D) & ~own
         left[k] = int(flipped.sum())
     return out, left
 
