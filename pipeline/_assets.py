@@ -29,7 +29,7 @@ from physrig.paths import cache_home
 
 MANIFEST = "manifest.json"
 #: Bumped when an asset's recipe changes, so caches built by an older physrig are rebuilt.
-RECIPES = {"rig": 4, "face_landmarker": 5}
+RECIPES = {"rig": 5, "face_landmarker": 5}
 RIG_FILE = "head_rig.npz"
 RIG_GLB = "head_rig.glb"
 
@@ -41,6 +41,15 @@ def sources() -> dict:
 
 def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
+
+
+def _recipe(name: str):
+    """What an asset's build depends on besides its sources: the recipe's number, and for
+    the rig the shape corrections it applies, so that a changed table rebuilds it."""
+    if name == "rig":
+        table = resources.files("rig").joinpath("data/shape_corrections.json").read_bytes()
+        return f"{RECIPES[name]}-{sha256(table)[:16]}"
+    return RECIPES[name]
 
 
 @dataclass(frozen=True)
@@ -62,8 +71,8 @@ def _verify(directory: Path) -> tuple[bool, str]:
         files = content["files"]
     except (OSError, ValueError, KeyError):
         return False, "manifest unreadable"
-    if content.get("recipe") != RECIPES[directory.name]:
-        return False, "built by an older physrig"
+    if content.get("recipe") != _recipe(directory.name):
+        return False, "built to another recipe (an older physrig, or other shape corrections)"
     for name, digest in files.items():
         f = directory / name
         if not f.is_file():
@@ -129,7 +138,7 @@ def _building(home: Path, name: str):
 
 def _write_manifest(directory: Path, name: str, source: dict) -> None:
     files = {p.name: sha256(p.read_bytes()) for p in sorted(directory.iterdir()) if p.is_file()}
-    manifest = {"recipe": RECIPES[name], "source": source, "files": files}
+    manifest = {"recipe": _recipe(name), "source": source, "files": files}
     (directory / MANIFEST).write_text(json.dumps(manifest, indent=1))
 
 

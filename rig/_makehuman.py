@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from physrig import RigFormatError
+from rig._corrections import correct_shapes, shape_corrections
 from rig._falloff import soften_supports
 from rig._obj import parse_obj
 from rig._parts import rigid_motions
@@ -85,7 +86,8 @@ def parse_target(text: str, n_vertices: int, source: str = "target") -> np.ndarr
     return D
 
 
-def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float = NECK_CUT_DM) -> Rig:
+def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float = NECK_CUT_DM,
+                   corrections: Mapping[str, dict] | None = None) -> Rig:
     """Cut the head out of MakeHuman's base mesh and attach the ARKit face units.
 
     Parameters
@@ -96,6 +98,9 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
         ARKit name -> text of its ``.target`` file; all 52 names must be present.
     neck_cut_dm : float
         Height of the neck cut in the base mesh's decimetres.
+    corrections : mapping, optional
+        The shapes' corrections (:func:`rig._corrections.correct_shapes`); None: the
+        shipped ones (``rig/data/shape_corrections.json``).
 
     Returns
     -------
@@ -142,6 +147,8 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
     eyes = [np.unique(F[face_part == k]) for k, part in enumerate(PART_GROUPS) if part.startswith("eye_")]
     V, deltas = tune_shapes(V, deltas, names, eyes)
     deltas = soften_supports(V, F[face_part == 0], deltas, SUPPORT_FADE)
+    deltas = correct_shapes(V, F[face_part == 0], deltas, names,
+                            shape_corrections() if corrections is None else corrections)
     return Rig(V, deltas, names, F, face_part, list(PART_GROUPS))
 
 
