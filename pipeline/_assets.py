@@ -47,8 +47,9 @@ def _recipe(name: str):
     """What an asset's build depends on besides its sources: the recipe's number, and for
     the rig the shape corrections it applies, so that a changed table rebuilds it."""
     if name == "rig":
-        table = resources.files("rig").joinpath("data/shape_corrections.json").read_bytes()
-        return f"{RECIPES[name]}-{sha256(table)[:16]}"
+        from rig import correction_table_bytes
+
+        return f"{RECIPES[name]}-{sha256(correction_table_bytes())[:16]}"
     return RECIPES[name]
 
 

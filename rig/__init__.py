@@ -11,6 +11,7 @@ Rooms: ``_mesh``, ``_obj``, ``_gltf``, ``_npz`` and ``_files`` (meshes and their
 
 from rig._closest import closest_points
 from rig._cloning import CloneOptions, CloneResult, clone_rig
+from rig._corrections import correction_table_bytes
 from rig._correspondence import SurfaceMap
 from rig._files import check_rig_output, load_performance, load_rig, save_performance, save_rig
 from rig._fit import FitOptions, FrameFit, SubspaceFitter, bounded_qp, fit_options
@@ -94,6 +95,7 @@ __all__ = [
     "check_rig_output",
     "clone_rig",
     "closest_points",
+    "correction_table_bytes",
     "enclosed_volume",
     "eye_texcoords",
     "face_paint",

@@ -20,10 +20,14 @@ from importlib import resources
 import numpy as np
 
 
+def correction_table_bytes() -> bytes:
+    """The shipped table's file, as stored (the rig's recipe carries its digest)."""
+    return resources.files("rig").joinpath("data/shape_corrections.json").read_bytes()
+
+
 def shape_corrections() -> dict:
     """The shipped corrections: shape name -> {"vertices", "offsets_mm", "sigma_m"}."""
-    text = resources.files("rig").joinpath("data/shape_corrections.json").read_text()
-    return {k: v for k, v in json.loads(text).items() if not k.startswith("_")}
+    return {k: v for k, v in json.loads(correction_table_bytes()).items() if not k.startswith("_")}
 
 
 def skin_graph(V: np.ndarray, F: np.ndarray):
@@ -62,3 +66,10 @@ def correct_shapes(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, names, corr
     for name, entry in corrections.items():
         out[list(names).index(name)] += sign * correction_field(graph, len(V), entry)
     return out
+
+
+def uncorrected_deltas(rig) -> np.ndarray:
+    """``rig``'s blendshapes (K, n, 3) with the shipped corrections taken away: the default
+    head's face units as the build had them before :func:`correct_shapes`."""
+    skin = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
+    return correct_shapes(rig.neutral, skin, rig.deltas, rig.names, shape_corrections(), sign=-1.0)

@@ -146,9 +146,9 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
     ])
     eyes = [np.unique(F[face_part == k]) for k, part in enumerate(PART_GROUPS) if part.startswith("eye_")]
     V, deltas = tune_shapes(V, deltas, names, eyes)
-    deltas = soften_supports(V, F[face_part == 0], deltas, SUPPORT_FADE)
-    deltas = correct_shapes(V, F[face_part == 0], deltas, names,
-                            shape_corrections() if corrections is None else corrections)
+    skin_faces = F[face_part == 0]
+    deltas = soften_supports(V, skin_faces, deltas, SUPPORT_FADE)
+    deltas = correct_shapes(V, skin_faces, deltas, names, shape_corrections() if corrections is None else corrections)
     return Rig(V, deltas, names, F, face_part, list(PART_GROUPS))
 
 

@@ -4,7 +4,7 @@ corrected shapes read as what they are named."""
 import numpy as np
 import pytest
 
-from rig._corrections import correct_shapes, correction_field, shape_corrections, skin_graph
+from rig._corrections import correct_shapes, correction_field, shape_corrections, skin_graph, uncorrected_deltas
 
 
 def two_strips(h=0.002, columns=41, gap=0.001):
@@ -53,10 +53,8 @@ def test_corrections_turn_no_triangle_over(default_rig):
     from rig._unfold import turned_over
 
     r = default_rig
-    table = shape_corrections()
-    skin = r.faces[r.face_part == r.part_names.index(r.skin_part)]
-    plain = correct_shapes(r.neutral, skin, r.deltas, r.names, table, sign=-1.0)
-    for name in table:
+    plain = uncorrected_deltas(r)
+    for name in shape_corrections():
         k = r.index(name)
         assert turned_over(r.neutral, r.faces, r.deltas[k]).sum() <= turned_over(r.neutral, r.faces, plain[k]).sum(), name
 
@@ -100,8 +98,7 @@ def test_corrected_shapes_read_as_what_they_are_named(embedded):
     table = shape_corrections()
     assert len(table) >= 4
     r = embedded
-    skin = r.faces[r.face_part == r.part_names.index(r.skin_part)]
-    plain = correct_shapes(r.neutral, skin, r.deltas, r.names, table, sign=-1.0)
+    plain = uncorrected_deltas(r)
     names = sorted(table)
     k = [r.index(n) for n in names]
     read = read_shapes(r, [r.neutral + r.deltas[i] for i in k] + [r.neutral + plain[i] for i in k])
