@@ -43,6 +43,11 @@ EYE_TURN_GAINS = {"eyeLookInLeft": 2.0, "eyeLookInRight": 2.0, "eyeLookOutLeft":
 #: leaves still: the units stop dead at their supports' edges, which shows as a ridge
 #: across the forehead where the brow raise ends.
 SUPPORT_FADE = 0.03
+#: The upper lip's raise leaves the mouth's corners to the smile: the face unit lifts each
+#: corner with the lip, which MediaPipe's blendshape network reads as a smile. It fades out
+#: where the same side's smile moves the skin by more than the first of these fractions of
+#: the smile's largest motion, and is gone past the second (:func:`still_corners`).
+CORNER_FADE = (0.3, 0.6)
 
 #: Rig part -> MakeHuman groups that make it (skin is cut at the neck, the rest kept whole).
 PART_GROUPS = {
@@ -146,10 +151,24 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
     ])
     eyes = [np.unique(F[face_part == k]) for k, part in enumerate(PART_GROUPS) if part.startswith("eye_")]
     V, deltas = tune_shapes(V, deltas, names, eyes)
+    deltas = still_corners(deltas, names)
     skin_faces = F[face_part == 0]
     deltas = soften_supports(V, skin_faces, deltas, SUPPORT_FADE)
     deltas = correct_shapes(V, skin_faces, deltas, names, shape_corrections() if corrections is None else corrections)
     return Rig(V, deltas, names, F, face_part, list(PART_GROUPS))
+
+
+def still_corners(deltas: np.ndarray, names, fade: tuple[float, float] = CORNER_FADE) -> np.ndarray:
+    """The shapes with each side's mouthUpperUp faded out where that side's mouthSmile
+    moves the skin by more than ``fade[0]`` of its largest motion (a smoothstep in that
+    fraction, 0 past ``fade[1]``): the corners, which the smile moves most."""
+    deltas = deltas.copy()
+    lo, hi = fade
+    for side in ("Left", "Right"):
+        pull = np.linalg.norm(deltas[names.index(f"mouthSmile{side}")], axis=1)
+        t = np.clip((pull / pull.max() - lo) / (hi - lo), 0.0, 1.0)
+        deltas[names.index(f"mouthUpperUp{side}")] *= (1.0 - t * t * (3.0 - 2.0 * t))[:, None]
+    return deltas
 
 
 def tune_shapes(V: np.ndarray, deltas: np.ndarray, names, eyes=()) -> tuple[np.ndarray, np.ndarray]:

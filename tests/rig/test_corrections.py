@@ -106,3 +106,17 @@ def test_corrected_shapes_read_as_what_they_are_named(embedded):
     for j, (name, i) in enumerate(zip(names, k)):
         assert corrected[j, i] >= 0.3, f"{name} reads {corrected[j, i]:.2f}"
         assert corrected[j, i] >= before[j, i] + 0.15, f"{name}: {before[j, i]:.2f} -> {corrected[j, i]:.2f}"
+
+
+@pytest.mark.slow
+def test_the_upper_lip_raise_reads_as_itself_and_not_as_a_smile(embedded):
+    # Both sides' mouthUpperUp at weight 1: the network reads the raise (at least 0.6; the
+    # face unit read 0.68-0.77), and the mouth's corners, which the raise leaves still
+    # (rig._makehuman.still_corners), no smile (at most 0.15; lifting them with the lip read
+    # 0.36-0.39).
+    r = embedded
+    both = r.neutral + r.deltas[r.index("mouthUpperUpLeft")] + r.deltas[r.index("mouthUpperUpRight")]
+    s = read_shapes(r, [both])[0]
+    for side in ("Left", "Right"):
+        assert s[r.index(f"mouthUpperUp{side}")] >= 0.6, f"mouthUpperUp{side} reads {s[r.index(f'mouthUpperUp{side}')]:.2f}"
+        assert s[r.index(f"mouthSmile{side}")] <= 0.15, f"mouthSmile{side} reads {s[r.index(f'mouthSmile{side}')]:.2f}"

@@ -127,6 +127,34 @@ def test_tuned_shapes_open_the_eyes_and_keep_the_blinks_closing_where_they_did()
     np.testing.assert_array_equal(D2[untouched], D[untouched])
 
 
+def test_the_upper_lip_raise_leaves_the_corners_that_the_smile_moves_most():
+    """On made-up shapes: each side's mouthUpperUp keeps its motion where that side's smile
+    moves the skin less than the fade's first fraction of its largest motion, has none past
+    the second, is scaled between (never turned or grown), and no other shape changes."""
+    from rig._makehuman import CORNER_FADE, still_corners
+    from rig._rig import arkit_names
+
+    names = arkit_names()
+    rng = np.random.default_rng(1)
+    D = rng.normal(size=(len(names), 200, 3))
+    D2 = still_corners(D, names)
+    i = names.index
+    lo, hi = CORNER_FADE
+    for side in ("Left", "Right"):
+        pull = np.linalg.norm(D[i(f"mouthSmile{side}")], axis=1)
+        pull /= pull.max()
+        before, after = D[i(f"mouthUpperUp{side}")], D2[i(f"mouthUpperUp{side}")]
+        np.testing.assert_array_equal(after[pull <= lo], before[pull <= lo])
+        assert np.abs(after[pull >= hi]).max() == 0.0
+        between = (pull > lo) & (pull < hi)
+        assert between.sum() > 20
+        scale = np.linalg.norm(after[between], axis=1) / np.linalg.norm(before[between], axis=1)
+        assert np.all((scale > 0) & (scale < 1))
+        np.testing.assert_allclose(after[between], scale[:, None] * before[between])
+    untouched = [k for k, n in enumerate(names) if not n.startswith("mouthUpperUp")]
+    np.testing.assert_array_equal(D2[untouched], D[untouched])
+
+
 @pytest.mark.parametrize("degrees", [10.0, 15.0])
 def test_an_eye_turn_gain_turns_the_eyeball_further_about_its_pivot_without_swelling_it(degrees):
     """On a made-up eyeball (a sphere of radius 12 mm) that a shape turns by ``degrees``
