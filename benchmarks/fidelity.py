@@ -159,7 +159,7 @@ def print_clip(r: dict) -> None:
 def neutral_check(py, task, work: Path) -> None:
     """MediaPipe on the default head rendered as ``physrig animate`` renders it: neutral,
     and with the rig's eyeBlinkLeft alone (which side MediaPipe names)."""
-    from pipeline._animate import render_options
+    from pipeline._look import render_options
     from pipeline._embed import default_embedded_rig
     from render import FaceRenderer
     from rig import face_paint

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from physrig import InputNotFoundError, PhysrigError, UsageError, __version__
+from pipeline._look import render_options
 
 LAYOUTS = ("side-by-side", "render")
 #: The composite is at most this tall (a 4K input is shown scaled down).
@@ -102,15 +103,6 @@ class AnimateConfig:
     @property
     def report_path(self) -> Path:
         return self.report if self.report is not None else self.output.with_suffix(".report.json")
-
-
-def render_options(width: int, height: int, samples: int = 0):
-    """How animate draws the character: the fast shading, the head framed closely (margin
-    1.1: with a 25-degree field of view, crown to chin about 70% of the panel's height), a
-    ragged neck end cut straight (lips and brows come with the character, as its paint)."""
-    from render import RenderOptions
-
-    return RenderOptions(width, height, samples=samples, shading="fast", margin=1.1, trim_neck=True)
 
 
 @contextlib.contextmanager

@@ -112,7 +112,16 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
         contour = np.zeros(len(mask), dtype=bool)
         contour[face_oval()] = True
         embedding = LandmarkEmbedding(tri, bary, mask, contour)
-        if responses:
+    if responses:
+        # Measured on the character as animate draws it (its shading, framing and paint,
+        # which the snapped landmarks place): the look the tracker and the network read
+        # in the output, where the learned prior's reading of each shape has to hold.
+        from pipeline._look import render_options
+        from rig import face_paint
+
+        paint = face_paint(replace(rig, embedding=embedding))
+        with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, render_options(*size),
+                          depth=False, paint=paint) as renderer:
             embedding = _measure_responses(embedding, rig, renderer, track, network)
     return embedding, EmbeddingReport(len(estimates), spread)
 
@@ -234,7 +243,7 @@ def _triangulate(views, surface: np.ndarray) -> np.ndarray:
 
 
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 7
+EMBEDDING_RECIPE = 8
 
 
 def cached_embedding(rig, directory: Path):

@@ -2,7 +2,8 @@
 
 A rig performs a random sequence of expressions (shapes acting together as faces do:
 blink with squint, smile with cheek squint) while the head turns and moves; physrig
-renders it to video, and writes beside it the ground truth: weights per frame, the head
+renders it to video as ``physrig animate`` draws the character (its shading, framing and
+paint), and writes beside it the ground truth: weights per frame, the head
 pose, the camera, and the 2-D landmarks projected from the rig's landmark embedding (its
 surface points; where the tracker puts its landmarks differs by its sliding, which the
 embedding measures and the fit of tracked landmarks models).
@@ -129,8 +130,9 @@ def run_synth(config: SynthConfig) -> Path:
     from physrig.io import atomic_output, check_writable
     from pipeline._assets import default_rig_path
     from pipeline._embed import ensure_embedding
-    from render import FaceRenderer, Mp4Writer, RenderOptions
-    from rig import load_rig
+    from pipeline._look import render_options
+    from render import FaceRenderer, Mp4Writer
+    from rig import face_paint, load_rig
 
     out = Path(config.output)
     check_writable(out / "truth.npz", "ground truth")
@@ -141,9 +143,10 @@ def run_synth(config: SynthConfig) -> Path:
     W = performance(rig.names, T, config.fps, rng, start)
     W[:start] = 0.0
     poses = head_motion(T, config.fps, rng, config.yaw_deg, config.pitch_deg, config.translation, start)
-    options = RenderOptions(config.width, config.height)
+    options = render_options(config.width, config.height)
     lm2d = np.zeros((T, len(rig.embedding.triangle), 2))
-    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, options) as renderer, \
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, options, depth=False,
+                      paint=face_paint(rig)) as renderer, \
             Mp4Writer(out / "video.mp4", config.fps, config.width, config.height) as writer, \
             progress_bar("synth", T) as advance:
         cam = renderer.camera

@@ -27,11 +27,12 @@ class RenderOptions:
     samples : int
         MSAA samples (EGL only; 0 = no anti-aliasing, the fastest).
     shading : {"pbr", "fast"}
-        "pbr": pyrender's metallic-roughness shader (the look the synthetic videos, the
-        landmark embedding and the clone's correspondences are made with); "fast":
+        "pbr": pyrender's metallic-roughness shader (the look the landmark embedding's
+        surface points and the clone's correspondences are found with); "fast":
         physrig's Lambert + Blinn-Phong approximation of it, lit per vertex on rough parts
         (skin, tongue) and per pixel on glossy ones (eyes, teeth): about a third of the time
-        of a face frame on llvmpipe (``physrig animate``'s render).
+        of a face frame on llvmpipe (``physrig animate``'s render, the synthetic videos'
+        and the embedding's measured responses).
     yfov_deg : float
         Vertical field of view of the camera, degrees.
     margin : float

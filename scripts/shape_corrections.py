@@ -157,7 +157,7 @@ def main() -> None:
     args = ap.parse_args()
     from scipy.spatial import cKDTree
 
-    from pipeline._animate import render_options
+    from pipeline._look import render_options
     from pipeline._embed import _projection_jacobian, default_embedded_rig
     from render import FaceRenderer
     from rig import face_paint

@@ -261,14 +261,15 @@ def test_a_turned_neutral_is_not_read_as_an_expression(rig):
     looking up or aside (0.2-0.7 at 20-30 degrees); the fit's prior removes what the
     network reads into the view (measured on the view grid, here between its directions:
     three views and their mirror images). The largest false weight's median over them
-    halves (measured 0.13-0.16 against 0.33-0.36 without); tipped forward, some browDown
+    halves (measured 0.13-0.16 against 0.33-0.39 without); tipped forward, some browDown
     is left (up to 0.3), where the network's reading changes faster than the grid's
     20-degree steps follow."""
     from dataclasses import replace
 
+    from pipeline._look import render_options
     from pipeline._poses import view_pose
-    from render import FaceRenderer, RenderOptions
-    from rig import SubspaceFitter
+    from render import FaceRenderer
+    from rig import SubspaceFitter, face_paint
     from tracking import FaceTracker, scores_for
 
     emb = rig.embedding
@@ -278,7 +279,8 @@ def test_a_turned_neutral_is_not_read_as_an_expression(rig):
     looks = [k for k, n in enumerate(rig.names) if n.startswith("eyeLook")]
     with_view, without, without_looks = [], [], []
     views = [(10.0, 22.0), (-15.0, -20.0), (25.0, 5.0)]
-    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, RenderOptions(640, 480)) as r:
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, rig.part_names, render_options(640, 480), depth=False,
+                      paint=face_paint(rig)) as r:  # as the embedding's view scores were measured
         for yaw, pitch in views + [(-yaw, pitch) for yaw, pitch in views]:
             frame, K = r.render(rig.neutral, view_pose(-yaw, pitch)).color, r.camera.intrinsics()
             with FaceTracker() as tracker:

@@ -72,7 +72,7 @@ def read_shapes(rig, shapes):
     from pathlib import Path
 
     from physrig.paths import face_model_dir
-    from pipeline._animate import render_options
+    from pipeline._look import render_options
     from render import FaceRenderer
     from rig import face_paint
     from tracking import BlendshapeModel, FaceTracker, FaceTrackerOptions, scores_for

@@ -82,7 +82,7 @@ def test_an_open_mouth_reads_open(embedded):
     from pathlib import Path
 
     from physrig.paths import face_model_dir
-    from pipeline._animate import render_options
+    from pipeline._look import render_options
     from render import FaceRenderer
     from tracking import BlendshapeModel, FaceTracker, FaceTrackerOptions, scores_for
 
