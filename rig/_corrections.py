@@ -19,6 +19,8 @@ from importlib import resources
 
 import numpy as np
 
+from rig._falloff import edge_graph
+
 
 def correction_table_bytes() -> bytes:
     """The shipped table's file, as stored (the rig's recipe carries its digest)."""
@@ -30,19 +32,9 @@ def shape_corrections() -> dict:
     return {k: v for k, v in json.loads(correction_table_bytes()).items() if not k.startswith("_")}
 
 
-def skin_graph(V: np.ndarray, F: np.ndarray):
-    """The edge graph of the triangles ``F`` (CSR, edge lengths in metres)."""
-    import scipy.sparse as sp
-
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    length = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
-    g = sp.coo_matrix((length, (E[:, 0], E[:, 1])), shape=(len(V), len(V))).tocsr()
-    return g.maximum(g.T)
-
-
 def correction_weights(graph, vertices: np.ndarray, sigma: float) -> np.ndarray:
     """(n, C): each vertex's Gaussian weight exp(-g²/2σ²) in its distance g along the graph
-    from each control vertex (0 beyond 4σ or off the graph)."""
+    (:func:`rig._falloff.edge_graph`) from each control vertex (0 beyond 4σ or off the graph)."""
     from scipy.sparse.csgraph import dijkstra
 
     g = dijkstra(graph, indices=np.asarray(vertices), limit=4 * sigma)
@@ -62,7 +54,7 @@ def correct_shapes(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, names, corr
     """``deltas`` (K, n, 3) with each shape of ``corrections`` given its correction over the
     skin triangles ``F`` (``sign`` -1 takes it away again)."""
     out = np.array(deltas, dtype=np.float64, copy=True)
-    graph = skin_graph(V, F)
+    graph = edge_graph(V, F)
     for name, entry in corrections.items():
         out[list(names).index(name)] += sign * correction_field(graph, len(V), entry)
     return out

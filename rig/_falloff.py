@@ -32,19 +32,25 @@ def _edges(F: np.ndarray) -> np.ndarray:
     return np.unique(np.sort(e, axis=1), axis=0)
 
 
+def edge_graph(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """The edge graph of the triangles ``F`` (symmetric CSR, edge lengths in metres)."""
+    n = len(V)
+    e = _edges(F)
+    length = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
+    # A zero-length edge would vanish from the sparse graph; the smallest positive float keeps it.
+    G = sp.csr_matrix((np.maximum(length, 1e-300), (e[:, 0], e[:, 1])), shape=(n, n))
+    return G.maximum(G.T).tocsr()
+
+
 def surface_distance(V: np.ndarray, F: np.ndarray, sources: np.ndarray, limit: float = np.inf) -> np.ndarray:
     """Shortest path along the mesh's edges (metres) from the nearest of ``sources``
     (vertex indices); ``inf`` where no path reaches, or none shorter than ``limit``."""
     from scipy.sparse import csgraph
 
-    n = len(V)
     if len(sources) == 0:
-        return np.full(n, np.inf)
-    e = _edges(F)
-    length = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
-    # A zero-length edge would vanish from the sparse graph; the smallest positive float keeps it.
-    G = sp.csr_matrix((np.maximum(length, 1e-300), (e[:, 0], e[:, 1])), shape=(n, n))
-    return csgraph.dijkstra(G, directed=False, indices=np.asarray(sources), min_only=True, limit=limit)
+        return np.full(len(V), np.inf)
+    return csgraph.dijkstra(edge_graph(V, F), directed=False, indices=np.asarray(sources), min_only=True,
+                            limit=limit)
 
 
 def fade_uncovered(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, covered: np.ndarray,

@@ -161,14 +161,15 @@ def main() -> None:
     from pipeline._embed import _projection_jacobian, default_embedded_rig
     from render import FaceRenderer
     from rig import face_paint
-    from rig._corrections import correction_field, skin_graph, uncorrected_deltas
+    from rig._corrections import correction_field, uncorrected_deltas
+    from rig._falloff import edge_graph
     from rig._unfold import turned_over
 
     start = time.time()
     rig = default_embedded_rig()
     skin = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
     rig = replace(rig, deltas=uncorrected_deltas(rig))
-    graph = skin_graph(rig.neutral, skin)
+    graph = edge_graph(rig.neutral, skin)
     on_skin = np.unique(skin)
     mirror = np.arange(len(rig.neutral))
     mirror[on_skin] = on_skin[cKDTree(rig.neutral[on_skin]).query(rig.neutral[on_skin] * [-1, 1, 1])[1]]

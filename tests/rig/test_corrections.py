@@ -4,7 +4,8 @@ corrected shapes read as what they are named."""
 import numpy as np
 import pytest
 
-from rig._corrections import correct_shapes, correction_field, shape_corrections, skin_graph, uncorrected_deltas
+from rig._corrections import correct_shapes, correction_field, shape_corrections, uncorrected_deltas
+from rig._falloff import edge_graph
 
 
 def two_strips(h=0.002, columns=41, gap=0.001):
@@ -25,7 +26,7 @@ def test_the_field_is_a_gaussian_in_the_distance_along_the_skin():
     V, F = two_strips()
     sigma, centre = 0.006, 20  # the middle of the first row
     entry = {"vertices": [centre], "offsets_mm": [[1.5, -0.5]], "sigma_m": sigma}
-    field = correction_field(skin_graph(V, F), len(V), entry)
+    field = correction_field(edge_graph(V, F), len(V), entry)
     row = np.arange(41)
     g = np.abs(row - centre) * 0.002  # along the row the path is the row itself
     expected = np.exp(-g ** 2 / (2 * sigma ** 2))
