@@ -77,7 +77,7 @@ def _child(conn, panels_fd: int, parent: int) -> None:
     from pipeline._stages import Pipeline, Stage, StageError
 
     threadpool_limits(limits=1, user_api="blas")
-    # The heavy imports (pyrender alone is most of a second) start before the spec comes:
+    # The heavy imports (pyrender alone over half a second) start before the spec comes:
     # the parent starts this process first thing and sends the spec once it has probed the
     # video and loaded the character. They run in a thread so that the spec is read at
     # once (a spec larger than the pipe's buffer would hold the parent up until then).
@@ -147,8 +147,11 @@ def _preload() -> None:
     is solved, and meanwhile the tracker, which every later stage waits on, wants the cores."""
     with contextlib.suppress(OSError):  # Linux sets a thread's own nice value; elsewhere it may fail
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
-    for module in ("cv2", "av", "pyrender", "render"):
+    for module in ("cv2", "av"):
         importlib.import_module(module)
+    import render
+
+    render.preload()
 
 
 def _watch_start(parent: int, running: threading.Event) -> None:

@@ -2,7 +2,7 @@
 and audio muxing."""
 
 from render._composite import draw_landmarks, draw_nodes
-from render._gl import choose_platform
+from render._gl import choose_platform, preload
 from render._renderer import Camera, FaceRenderer, RenderOptions, RenderResult, frame_camera
 from render._video import Mp4Writer, even_size, has_audio, mux_audio
 
@@ -19,4 +19,5 @@ __all__ = [
     "frame_camera",
     "has_audio",
     "mux_audio",
+    "preload",
 ]

@@ -11,8 +11,10 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import functools
+import importlib.util
 import os
 import sys
+import threading
 from types import ModuleType
 
 from physrig import GLPlatformError
@@ -105,6 +107,49 @@ def choose_platform() -> str:
 def load() -> ModuleType:
     """Choose the platform, then import and return physrig's pyrender extension module."""
     choose_platform()
+    _defer_package("trimesh")
     from render import _pyrender_ext
 
     return _pyrender_ext
+
+
+def preload() -> None:
+    """Import the renderer's libraries now (the platform chosen first), where the time they
+    take can be hidden behind other work."""
+    load()
+
+
+_DEFERRED_LOCK = threading.Lock()
+
+
+class _Deferred(ModuleType):
+    """A package registered before its ``__init__`` has run: its submodules import alone;
+    the first attribute it lacks runs the ``__init__``, as a plain import would have."""
+
+    def __getattr__(self, name):
+        with _DEFERRED_LOCK:
+            if type(self) is _Deferred:  # not run meanwhile by another thread
+                self.__class__ = ModuleType
+                try:
+                    self.__spec__.loader.exec_module(self)
+                except BaseException:
+                    sys.modules.pop(self.__name__, None)  # as a failed import leaves it
+                    raise
+        return getattr(self, name)
+
+
+def _defer_package(name: str) -> None:
+    """Put off running package ``name``'s ``__init__`` until something uses it.
+
+    pyrender imports trimesh whole (scipy.spatial, scipy.optimize and more with it: about half
+    a second of CPU at every start, beside the tracker's start) for helpers physrig never
+    calls; the one it does call, ``trimesh.transformations`` (a node's pose), is a module of
+    plain numpy that loads alone."""
+    if name in sys.modules:
+        return
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.submodule_search_locations is None:
+        return  # not installed (the import that needs it says so), or not a package
+    module = importlib.util.module_from_spec(spec)
+    module.__class__ = _Deferred
+    sys.modules[name] = module

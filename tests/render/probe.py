@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 
 
 def rss_mb() -> float:
@@ -230,6 +231,12 @@ def main() -> None:
                 if i == 19:
                     out["rss_after_20_mb"] = rss_mb()
             out["rss_after_all_mb"] = rss_mb()
+    # pyrender imports trimesh, whose __init__ render._gl puts off: nothing drawn above ran it,
+    # and a use of the package after it gets the whole of it.
+    out["trimesh_ran_for_drawing"] = "trimesh.base" in sys.modules
+    import trimesh
+
+    out["trimesh_area_after"] = float(trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]).area)
     print(json.dumps(out))
 
 

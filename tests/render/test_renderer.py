@@ -44,6 +44,14 @@ def test_deformed_vertices_reach_the_gpu(probe):
     assert m["agreement_where_changed"] > 0.75
 
 
+def test_pyrender_draws_without_running_trimeshs_init(probe):
+    """pyrender imports trimesh whole (half a second of CPU at every start) for helpers it
+    never calls here: every frame of the probe is drawn with trimesh's __init__ not run, and
+    trimesh used afterwards is the whole package (a unit right triangle's area, 0.5)."""
+    assert probe["trimesh_ran_for_drawing"] is False
+    assert probe["trimesh_area_after"] == pytest.approx(0.5, abs=1e-12)
+
+
 def test_eyes_are_darker_than_skin(probe):
     m = probe["neutral"]
     for eye in m["eye_luminance"]:
