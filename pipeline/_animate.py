@@ -31,6 +31,8 @@ LAYOUTS = ("side-by-side", "render")
 MAX_HEIGHT = 720
 #: The suffixes of a per-vertex β map.
 BETA_MAPS = (".json", ".npy")
+#: Seconds of video the solve holds back (without --neutral) for the focal length and the calibration.
+WARMUP_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -168,67 +170,73 @@ class AnimateRun:
 
     # ------------------------------------------------------------------ set-up
 
-    def _check(self) -> None:
-        """Refuse a missing video or an output that cannot be written, before any work."""
-        from export import EXPORTERS
-        from physrig.io import check_writable
+    def _probe(self) -> None:
+        """Refuse a missing video, probe it, size the output and find whether the cache holds
+        its track: all the tracker needs to start (the rigs load beside it, :meth:`_load`)."""
+        from physrig.io import partial_path
+        from physrig.paths import cache_home, face_models_fingerprint
+        from pipeline._cache import StageCache, cache_key, hash_file
+        from render import even_size, has_audio
+        from tracking import TRACKER_REVISION, VideoSource
 
         c = self.config
         if not self.video.exists():
             raise InputNotFoundError(f"video not found: {self.video}")
-        for path, what in ((c.output, "video output"), (c.csv, EXPORTERS[".csv"].what),
-                           (c.glb, EXPORTERS[".glb"].what), (c.pc2, EXPORTERS[".pc2"].what),
-                           (c.report_path, EXPORTERS[".json"].what)):
-            if path is not None:
-                check_writable(path, what)
-
-    def _prepare(self, child) -> None:
-        """Probe the video, load the rigs, read a physics file, start the picture end (``child``,
-        None when sequential) and find what the cache holds."""
-        from physrig.io import partial_path
-        from physrig.paths import cache_home, face_models_fingerprint
-        from pipeline._cache import StageCache, cache_key, hash_file
-        from pipeline._character import load_character
-        from pipeline._embed import default_embedded_rig
-        from pipeline._picture import PresentSpec
-        from render import even_size, has_audio
-        from rig import OnlineSolver, PhysicsLayer, face_paint, fit_options, primitive_vertices
-        from tracking import TRACKER_REVISION, VideoSource
-
-        c = self.config
-        clock = time.perf_counter()
         self.cache = StageCache(cache_home() / "animate" if c.cache else None)
         with _stage("decode"):
             with VideoSource(self.video) as probe:
                 self.frames_hint = probe.frame_count_hint
                 self.fps = float(probe.fps)
                 first = next(iter(probe))  # the upright size (a phone video's rotation applied)
-                height, width = first.rgb.shape[:2]
+                self.size = first.rgb.shape[1::-1]
             self.audio = has_audio(self.video)
-        self.source = default_embedded_rig()
-        with _stage("character"):
-            self.character = load_character(c.character, self.source, self.cache)
-
         # The output: the input (scaled to at most MAX_HEIGHT) beside a 4:3 render of the same height.
+        width, height = self.size
         out_h = min(height, MAX_HEIGHT)
         self.scale = out_h / height
         left_w = int(round(width * self.scale))
-        render_w, render_h = even_size(int(round(out_h * 4 / 3)), out_h)
-        out_w = render_w + (left_w if c.layout == "side-by-side" else 0)
+        self.render_size = even_size(int(round(out_h * 4 / 3)), out_h)
+        self.out_size = (self.render_size[0] + (left_w if c.layout == "side-by-side" else 0), out_h)
         self.panel = (left_w, out_h) if c.layout == "side-by-side" else None
         # With audio, the picture goes to a temporary file first (its audio is muxed in at the end).
         self.video_target = partial_path(c.output, "video") if self.audio else c.output
         self.start = c.start or 0.0
-        ch = self.character
+        self.track_key = cache_key("track", __version__, TRACKER_REVISION, hash_file(self.video), c.start, c.end,
+                                   repr(replace(tracker_options(), model_dir=None)), face_models_fingerprint())
+        self.cached_track = self.cache.landmarks(self.track_key)
+        if self.cached_track is None:
+            self.cache.status.setdefault("solve", "miss")
+
+    def _load(self, child) -> None:
+        """Refuse an output that cannot be written, load the rigs, start the picture end
+        (``child``, None when sequential), read a physics file, find whether the cache holds
+        the solve and make the solver. In a thread of its own, while the video is tracked:
+        rig's imports and the rigs' loading take most of a second."""
+        from export import EXPORTERS
+        from physrig.io import check_writable
+        from pipeline._character import load_character
+        from pipeline._embed import default_embedded_rig
+        from pipeline._picture import PresentSpec
+        from rig import OnlineSolver, PhysicsLayer, face_paint, fit_options, primitive_vertices
+
+        c = self.config
+        clock = time.perf_counter()
+        for path, what in ((c.output, "video output"), (c.csv, EXPORTERS[".csv"].what),
+                           (c.glb, EXPORTERS[".glb"].what), (c.pc2, EXPORTERS[".pc2"].what),
+                           (c.report_path, EXPORTERS[".json"].what)):
+            if path is not None:
+                check_writable(path, what)
+        self.source = default_embedded_rig()
+        with _stage("character"):
+            self.character = ch = load_character(c.character, self.source, self.cache)
         self.spec = PresentSpec(ch.neutral, ch.faces, ch.face_part, list(ch.part_names),
-                                render_options(render_w, render_h, c.samples), c.layout,
-                                (out_w, out_h), self.fps, self.video_target, c.pc2, primitive_vertices(ch), self.start,
-                                face_paint(ch))
+                                render_options(*self.render_size, c.samples), c.layout, self.out_size, self.fps,
+                                self.video_target, c.pc2, primitive_vertices(ch), self.start, face_paint(ch))
         if child is not None:
             child.start(self.spec)
         # The spring mesh (its tetrahedra and factored system) is built by the simulate stage,
         # in its own thread while the video is tracked; a physics file is read here, so that
-        # a bad one is refused before any work.
+        # a bad one is refused before any frame is fitted.
         with _stage("simulate"):
             if c.physics_file is not None:  # the tissue and maps painted in physrig studio
                 from rig import read_physics
@@ -240,18 +248,11 @@ class AnimateRun:
             else:
                 self.build_physics = functools.partial(PhysicsLayer, ch, c.beta, c.stiffness, c.damping, c.density,
                                                        c.thickness, c.physics, c.frequency, c.damping_ratio)
-        self.timings["setup_s"] = time.perf_counter() - clock
-
-        # The track and the solve, from the cache when this video was seen with these settings.
-        self.track_key = cache_key("track", __version__, TRACKER_REVISION, hash_file(self.video), c.start, c.end,
-                                   repr(replace(tracker_options(), model_dir=None)), face_models_fingerprint())
         self.solve_key = solve_key(self.track_key, c)
-        self.cached_track = self.cache.landmarks(self.track_key)
         self.cached_solve = self.cache.load("solve", self.solve_key) if self.cached_track is not None else None
-        if self.cached_track is None:
-            self.cache.status.setdefault("solve", "miss")
-        self.solver = OnlineSolver(self.source, (width, height), c.focal, c.neutral, c.calibrate,
+        self.solver = OnlineSolver(self.source, self.size, c.focal, c.neutral, c.calibrate, warmup=WARMUP_S,
                                    options=fit_options(c.network_prior))
+        self.timings["setup_s"] = time.perf_counter() - clock
 
     # ------------------------------------------------------------------ the stages
 
@@ -259,17 +260,24 @@ class AnimateRun:
         from pipeline._animate_stages import Decode, Simulate, Solve, Track, local_picture, remote_picture
         from pipeline._stages import Pipeline, Stage
 
-        L = len(self.source.embedding.triangle)
-        self.track = Track(self.tracker, self.cache, self.track_key, self.cached_track, L, self.panel, self.scale)
-        self.solve = Solve(self.solver, self.cached_solve, L, self.video)
-        self.simulate = Simulate(self.build_physics, self.character.neutral, self.fps)
+        from tracking import N_LANDMARKS
+
+        def loaded():
+            self.loading.result()
+            return self
+
+        self.track = Track(self.tracker, self.cache, self.track_key, self.cached_track, N_LANDMARKS, self.panel,
+                           self.scale)
+        self.solve = Solve(loaded, N_LANDMARKS, self.video)
+        self.simulate = Simulate(loaded, self.fps)
         picture = local_picture(self.spec, self.scale) if child is None else remote_picture(child, self.scale)
         stages = [Stage.of("decode", Decode(self.video, self.start, self.config.end)), Stage.of("track", self.track),
                   Stage.of("solve", self.solve),
                   Stage.of("simulate", self.simulate)] + picture
         # The solve holds its warm-up's frames back (seconds of them) while it estimates the
         # focal length and calibrates: a queue that deep lets the tracker run on meanwhile.
-        warmup_frames = min(int(math.ceil(self.fps * self.solver.until)) + 1, 150)
+        until = self.config.neutral[1] if self.config.neutral is not None else WARMUP_S
+        warmup_frames = min(int(math.ceil(self.fps * until)) + 1, 150)
         # The solve and the simulation share a thread: both hold the GIL most of their time,
         # and two threads of them only add the switching between them.
         return Pipeline(stages, on_item=(lambda name: progress(name)) if progress else None,
@@ -298,14 +306,20 @@ class AnimateRun:
         # The tracker's models load meanwhile too, on the other core (unused where the track
         # turns out to be cached).
         self.tracker = Background(lambda: FaceTracker(tracker_options()), "tracker")
+        self.loading = None
         try:  # until the pipeline owns the child (its encode stage closes it), a failure here aborts it
-            self._check()
-            self._prepare(child)
+            self._probe()
+            # The rest of the set-up in a thread: the tracker starts without waiting for it.
+            self.loading = Background(lambda: self._load(child), "set-up")
+            if child is None:  # the sequential baseline renders in this thread: it needs the spec now
+                self.loading.result()
             pipeline = self._pipeline(child, progress)
         except BaseException:
             if child is not None:
                 child.close(keep=False)
             self.tracker.wait()
+            if self.loading is not None:
+                self.loading.wait()
             raise
 
         from threadpoolctl import threadpool_limits
@@ -323,10 +337,13 @@ class AnimateRun:
             with threadpool_limits(limits=1, user_api="blas"):
                 pipeline.run_sequential() if self.sequential else pipeline.run()
         except BaseException as exc:
+            self.loading.wait()  # first: it may still be sending the child its spec
             if child is not None:
                 child.close(keep=False)
             self.track.abandon()  # the run failed: its track is not kept
             if isinstance(exc, StageError):
+                if exc.error is self.loading.error:  # a stage waited on the set-up, which failed: its error
+                    raise exc.error from None
                 raise named_error(exc) from None
             raise
         finally:

@@ -157,13 +157,19 @@ class Track:
 
 class Solve:
     """Head pose and weights per frame: the :class:`rig.OnlineSolver` (which holds its
-    warm-up's frames back), or a cached solve read back. ``rows`` collects each frame's
-    ``(time, weights, pose, residual)`` for the exports."""
+    warm-up's frames back), or a cached solve read back, both ``loaded()``'s (the run's
+    set-up, waited for as the stage starts: the frames tracked meanwhile wait in its queue).
+    ``rows`` collects each frame's ``(time, weights, pose, residual)`` for the exports."""
 
-    def __init__(self, solver, cached: dict | None, landmarks: int, video: Path):
-        self.solver, self.cached, self.L, self.video = solver, cached, landmarks, video
+    def __init__(self, loaded, landmarks: int, video: Path):
+        self.loaded, self.L, self.video = loaded, landmarks, video
+        self.solver, self.cached = None, None
         self.rows: dict[int, tuple] = {}
         self._held: dict[int, Frame] = {}
+
+    def setup(self) -> None:
+        run = self.loaded()  # the set-up's solver and cached solve, once loaded
+        self.solver, self.cached = run.solver, run.cached_solve
 
     def work(self, item: Frame):
         if self.cached is not None:
@@ -210,18 +216,21 @@ class Solve:
 
 
 class Simulate:
-    """The character's output surface per frame (:class:`rig.PhysicsLayer`, made by ``build()``
-    in a thread of its own from when the stage's thread starts: beside the tracking and the
-    solve's warm-up, which share the stage's thread, not before them); a frame with no face
-    shows the neutral and restarts the simulation at rest."""
+    """The character's output surface per frame (:class:`rig.PhysicsLayer`, made by the
+    set-up's ``build_physics()`` in a thread of its own from when the stage's thread starts:
+    beside the tracking and the solve's warm-up, which share the stage's thread, not before
+    them); a frame with no face shows the neutral and restarts the simulation at rest."""
 
-    def __init__(self, build, neutral: np.ndarray, fps: float):
-        self.build, self.neutral, self.fps = build, neutral, fps
+    def __init__(self, loaded, fps: float):
+        self.loaded, self.fps = loaded, fps
+        self.neutral = None
         self._building: Background | None = None
         self._last: float | None = None
 
     def setup(self) -> None:
-        self._building = Background(self.build, "physics")
+        run = self.loaded()  # the character and its spring mesh's maker, once the set-up has them
+        self.neutral = run.character.neutral
+        self._building = Background(run.build_physics, "physics")
 
     def close(self, ok: bool) -> None:
         if self._building is not None:  # a run that stopped before its first frame here

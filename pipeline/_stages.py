@@ -75,6 +75,11 @@ class Background:
         """Wait for ``make()`` to end, whatever it made (a run that ends leaves no thread behind)."""
         self._thread.join()
 
+    @property
+    def error(self) -> BaseException | None:
+        """What ``make()`` raised (None while it runs, or when it raised nothing)."""
+        return self._failed
+
 
 @dataclass
 class Stage:

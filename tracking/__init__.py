@@ -6,7 +6,7 @@ from tracking._canonical import canonical_face
 from tracking._detector import Detection, FaceDetector, ssd_anchors, weighted_nms
 from tracking._filter import OneEuroFilter, OneEuroParams
 from tracking._geometry import Roi
-from tracking._landmarks import LandmarkModel, LandmarkResult
+from tracking._landmarks import N_LANDMARKS, LandmarkModel, LandmarkResult
 from tracking._track import Track, load_track, save_track, track_video
 from tracking._tracker import TRACKER_REVISION, FaceTracker, FaceTrackerOptions, FaceTrackerResult, Tracker
 from tracking._video import Frame, VideoSource
@@ -22,6 +22,7 @@ __all__ = [
     "FaceTrackerResult",
     "Frame",
     "LandmarkModel",
+    "N_LANDMARKS",
     "LandmarkResult",
     "OneEuroFilter",
     "OneEuroParams",
