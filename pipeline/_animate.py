@@ -300,8 +300,8 @@ class AnimateRun:
         from tracking import FaceTracker
 
         # The picture end's process starts first, before this one's own heavy imports: its
-        # imports (most of a second) come up while the outputs are checked, the video probed,
-        # the character loaded and the tracker started; it gets its spec then.
+        # imports (most of a second) come up while the video is probed, the tracker started
+        # and the rest of the set-up done beside the tracking, which sends it its spec.
         child = None if self.sequential else PresenterProcess()
         # The tracker's models load meanwhile too, on the other core (unused where the track
         # turns out to be cached).
@@ -315,11 +315,11 @@ class AnimateRun:
                 self.loading.result()
             pipeline = self._pipeline(child, progress)
         except BaseException:
+            if self.loading is not None:
+                self.loading.wait()  # first: it may still be sending the child its spec
             if child is not None:
                 child.close(keep=False)
             self.tracker.wait()
-            if self.loading is not None:
-                self.loading.wait()
             raise
 
         from threadpoolctl import threadpool_limits
