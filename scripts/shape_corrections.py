@@ -19,8 +19,10 @@ and its mirror image. A correction is kept where the shape then reads at least 0
 than without it and turns no more triangles over.
 
 Shapes are corrected from the head without its current corrections, so a run replaces
-the entries of the shapes it is given and keeps the others. It takes about two minutes a
-shape on 2 cores. The default list is the shapes kept: of the face units the network
+the entries of the shapes it is given and keeps the others. It takes under a minute a
+shape on 2 cores. The default list is the shapes kept (eyeSquint too: the network read
+the right side's at 0.20 and the left's at 0.44, and the character's squint followed
+the performers' the less for it); of the face units the network
 scores under 0.3, these were also tried and left out: browDown (its correction pulled
 the brow over the upper lid, turning 27 triangles over; a correction that turns more
 triangles over than its shape does is no longer kept), mouthLowerDown, eyeWide,
@@ -45,11 +47,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 DEFAULT_SHAPES = ["mouthPressLeft", "mouthPressRight", "mouthStretchLeft", "mouthStretchRight",
-                  "mouthShrugLower", "mouthShrugUpper"]
+                  "mouthShrugLower", "mouthShrugUpper", "eyeSquintLeft", "eyeSquintRight"]
 #: Corrections kept at a fraction of what the solve found: mouthPress's full correction,
 #: cloned onto a finer mesh of the head (tests/rig/test_cloning.py), turns a triangle at
 #: the mouth's corner over that the unfolding cannot smooth; at 0.85 it turns none.
-SCALES = {"mouthPressLeft": 0.85, "mouthPressRight": 0.85}
+#: eyeSquint's full correction all but shuts the eyes at weight 1 (a squint reads as a
+#: blink to the eye); at 0.7 the lower lids rise to narrow them and still read 0.53/0.78.
+SCALES = {"mouthPressLeft": 0.85, "mouthPressRight": 0.85, "eyeSquintLeft": 0.7, "eyeSquintRight": 0.7}
 SIGMA = 0.006
 TARGET = 0.7
 MIN_GAIN = 0.15

@@ -95,7 +95,7 @@ def read_shapes(rig, shapes):
 def test_corrected_shapes_read_as_what_they_are_named(embedded):
     # Each corrected shape alone at weight 1 is read as itself: at least 0.3 (the network
     # reads performers' full expressions at 0.5-0.9), and at least 0.15 more than the face
-    # unit without its correction (which reads 0.04-0.25).
+    # unit without its correction (which reads 0.04-0.44).
     table = shape_corrections()
     assert len(table) >= 4
     r = embedded
