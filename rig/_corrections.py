@@ -63,5 +63,5 @@ def correct_shapes(V: np.ndarray, F: np.ndarray, deltas: np.ndarray, names, corr
 def uncorrected_deltas(rig) -> np.ndarray:
     """``rig``'s blendshapes (K, n, 3) with the shipped corrections taken away: the default
     head's face units as the build had them before :func:`correct_shapes`."""
-    skin = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
-    return correct_shapes(rig.neutral, skin, rig.deltas, rig.names, shape_corrections(), sign=-1.0)
+    return correct_shapes(rig.neutral, rig.faces_of_part(rig.skin_part), rig.deltas, rig.names, shape_corrections(),
+                          sign=-1.0)

@@ -143,7 +143,7 @@ class PhysicsLayer:
         self.left_out = 0
         self.drive = _Drive(cutoff, translation_cutoff)
         if physics:
-            F = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
+            F = rig.faces_of_part(rig.skin_part)
             tries = (thickness,) if thickness is not None else self.THICKNESSES
             springs = {"density": density, "stiffness": stiffness, "damping": damping, "frequency": frequency,
                        "damping_ratio": damping_ratio, "kind": "vector", "weights": "fem", "flat": self.FLAT}

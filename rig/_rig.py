@@ -409,7 +409,10 @@ class Rig:
         fleshy = [k for k, name in enumerate(self.part_names) if part_role(name) in ("skin", None)]
         return self.part_names[max(fleshy or range(len(self.part_names)), key=lambda k: counts[k])]
 
+    def faces_of_part(self, part: str) -> np.ndarray:
+        """The triangles (m, 3) of ``part``."""
+        return self.faces[self.face_part == self.part_names.index(part)]
+
     def vertices_of_part(self, part: str) -> np.ndarray:
         """Sorted indices of the vertices used by the triangles of ``part``."""
-        k = self.part_names.index(part)
-        return np.unique(self.faces[self.face_part == k])
+        return np.unique(self.faces_of_part(part))

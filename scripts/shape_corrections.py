@@ -171,7 +171,7 @@ def main() -> None:
 
     start = time.time()
     rig = default_embedded_rig()
-    skin = rig.faces[rig.face_part == rig.part_names.index(rig.skin_part)]
+    skin = rig.faces_of_part(rig.skin_part)
     rig = replace(rig, deltas=uncorrected_deltas(rig))
     graph = edge_graph(rig.neutral, skin)
     on_skin = np.unique(skin)
