@@ -29,6 +29,7 @@ import pickle
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import replace
@@ -204,10 +205,13 @@ class PresenterProcess:
         # PyOpenGL's glGetError after every call: a few per cent of a frame, for pyrender's
         # fixed drawing path (run with the checks on by every in-process render).
         env.setdefault("PYOPENGL_ERROR_CHECKING", "0")
+        # What the child prints (a traceback, a library's complaint) is kept in an unnamed file,
+        # to say why it ended if it ends unexpectedly; nothing is left behind either way.
+        self._stderr = tempfile.TemporaryFile()
         self._process = subprocess.Popen([sys.executable, "-m", "pipeline._present", str(theirs.fileno()),
                                           str(self._panels_fd), str(os.getpid())],
                                          pass_fds=(theirs.fileno(), self._panels_fd), env=env, stdin=subprocess.DEVNULL,
-                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+                                         stdout=subprocess.DEVNULL, stderr=self._stderr, start_new_session=True)
         theirs.close()
         self._in_flight = threading.Semaphore(depth)
         self.stop = threading.Event()
@@ -230,6 +234,8 @@ class PresenterProcess:
             if self._panels is not None:
                 self._conn.send(self._panels.count)
         except OSError as exc:
+            with contextlib.suppress(subprocess.TimeoutExpired):  # a closed pipe: the child has ended, say why
+                raise PhysrigError(self._ended(self._process.wait(timeout=1.0))) from None
             raise PhysrigError(f"could not start the render process ({exc})") from None
 
     def _receive(self, timeout: float | None = None):
@@ -256,13 +262,23 @@ class PresenterProcess:
                     except subprocess.TimeoutExpired:
                         pass
                 if code is not None and (closed or not self._conn.poll(0)):
-                    raise StageError("render", PhysrigError(f"the render process ended unexpectedly (exit code {code})"))
+                    raise StageError("render", PhysrigError(self._ended(code)))
                 if deadline is not None and time.monotonic() > deadline:
                     raise StageError("render", PhysrigError("the render process did not answer"))
                 continue
             if message[0] == "error":
                 raise StageError(message[1], message[2])
             return message
+
+    def _ended(self, code: int) -> str:
+        """Why the child ended unexpectedly: its exit status and the last line it printed."""
+        how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+        last = ""
+        with contextlib.suppress(OSError):
+            self._stderr.seek(max(0, self._stderr.seek(0, os.SEEK_END) - 4096))  # its last words are enough
+            lines = self._stderr.read().decode(errors="replace").strip().splitlines()
+            last = f": {lines[-1].strip()}" if lines else ""
+        return f"the render process ended unexpectedly ({how}){last}"
 
     def wait_ready(self) -> None:
         if not self._ready:
@@ -321,6 +337,7 @@ class PresenterProcess:
             if self._panels is not None:
                 self._panels.close()
             os.close(self._panels_fd)
+            self._stderr.close()
 
 
 class _Stopped(Exception):

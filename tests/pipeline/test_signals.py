@@ -170,3 +170,26 @@ def test_a_render_process_whose_parent_dies_before_the_spec_ends(tmp_path):
         for p in (pid, keeper):
             with contextlib.suppress(ProcessLookupError):
                 os.kill(p, signal.SIGKILL)
+
+
+def test_render_process_that_dies_says_why(footage, tmp_path):
+    """A render process that ends on its own (here: before its imports, with a line on its
+    stderr and status 3) is reported with its status and that line, in one line."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import os, sys\n"
+        "if 'pipeline._present' in sys.orig_argv:\n"
+        "    print('warming up', file=sys.stderr)\n"
+        "    print('libfoo: cannot open display', file=sys.stderr, flush=True)\n"
+        "    os._exit(3)\n")
+    home, out = cache_home_with_assets(tmp_path / "home", BUILT, copy=True), tmp_path / "out"
+    path = os.pathsep.join([str(site)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "animate", str(footage / "d0.mp4"), "--end", "0.5",
+                           "-o", str(out / "a.mp4")], env={**os.environ, "PHYSRIG_HOME": str(home), "PYTHONPATH": path},
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "render process ended unexpectedly (exit code 3): libfoo: cannot open display" in lines[0], lines[0]
+    assert (sorted(p.name for p in out.iterdir()) if out.exists() else []) == []
