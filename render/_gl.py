@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import functools
+import importlib.machinery
 import importlib.util
 import os
 import sys
@@ -108,6 +109,7 @@ def load() -> ModuleType:
     """Choose the platform, then import and return physrig's pyrender extension module."""
     choose_platform()
     _defer_package("trimesh")
+    _defer_viewer()
     from render import _pyrender_ext
 
     return _pyrender_ext
@@ -122,19 +124,26 @@ def preload() -> None:
 _DEFERRED_LOCK = threading.Lock()
 
 
+def _run(module: ModuleType) -> None:
+    """Run a deferred module's code in it now, unless that has been done (by another thread)."""
+    with _DEFERRED_LOCK:
+        if type(module) is _Deferred:
+            module.__class__ = ModuleType
+            try:
+                module.__spec__.loader.exec_module(module)
+            except BaseException:
+                sys.modules.pop(module.__name__, None)  # as a failed import leaves it
+                raise
+
+
 class _Deferred(ModuleType):
-    """A package registered before its ``__init__`` has run: its submodules import alone;
-    the first attribute it lacks runs the ``__init__``, as a plain import would have."""
+    """A module registered before its code has run (a package's ``__init__``: its submodules
+    import alone); the first attribute it lacks runs the code, as a plain import would have."""
 
     def __getattr__(self, name):
-        with _DEFERRED_LOCK:
-            if type(self) is _Deferred:  # not run meanwhile by another thread
-                self.__class__ = ModuleType
-                try:
-                    self.__spec__.loader.exec_module(self)
-                except BaseException:
-                    sys.modules.pop(self.__name__, None)  # as a failed import leaves it
-                    raise
+        if name == "__path__":  # asked of every module a `from ... import` names: a plain module has none
+            raise AttributeError(name)
+        _run(self)
         return getattr(self, name)
 
 
@@ -153,3 +162,33 @@ def _defer_package(name: str) -> None:
     module = importlib.util.module_from_spec(spec)
     module.__class__ = _Deferred
     sys.modules[name] = module
+
+
+class _ViewerStandIn:
+    """``pyrender.Viewer`` until it is first called: then pyrender's viewer module runs, and
+    the call goes to its class."""
+
+    def __init__(self, module: ModuleType):
+        self._module = module
+
+    def __call__(self, *args, **kwargs):
+        _run(self._module)
+        return self._module.Viewer(*args, **kwargs)
+
+
+def _defer_viewer() -> None:
+    """Put off pyrender's on-screen viewer, which pyrender's ``__init__`` imports: pyglet's
+    windows and graphics, a seventh of a second of CPU at every start, for drawing physrig
+    only does offscreen."""
+    if "pyrender" in sys.modules or "pyrender.viewer" in sys.modules:
+        return
+    package = importlib.util.find_spec("pyrender")  # found, not imported
+    if package is None or package.submodule_search_locations is None:
+        return
+    spec = importlib.machinery.PathFinder.find_spec("pyrender.viewer", package.submodule_search_locations)
+    if spec is None:
+        return
+    module = importlib.util.module_from_spec(spec)
+    module.__class__ = _Deferred
+    module.Viewer = _ViewerStandIn(module)
+    sys.modules["pyrender.viewer"] = module

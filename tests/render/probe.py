@@ -237,6 +237,16 @@ def main() -> None:
     import trimesh
 
     out["trimesh_area_after"] = float(trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]).area)
+    # Nor its on-screen viewer (pyglet): pyrender.Viewer runs it when called, and the call
+    # reaches pyrender's own class (which, given no scene, fails on it).
+    out["viewer_ran_for_drawing"] = "pyglet" in sys.modules
+    import pyrender
+
+    try:
+        pyrender.Viewer(None)
+    except AttributeError as exc:
+        out["viewer_call"] = str(exc)
+    out["viewer_class_after"] = [c.__name__ for c in sys.modules["pyrender.viewer"].Viewer.__mro__]
     print(json.dumps(out))
 
 

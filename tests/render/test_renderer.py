@@ -52,6 +52,14 @@ def test_pyrender_draws_without_running_trimeshs_init(probe):
     assert probe["trimesh_area_after"] == pytest.approx(0.5, abs=1e-12)
 
 
+def test_pyrender_draws_without_importing_its_viewer(probe):
+    """Nor does drawing import pyrender's on-screen viewer (pyglet's windows); called, the
+    viewer is pyrender's own window class."""
+    assert probe["viewer_ran_for_drawing"] is False
+    assert "main_camera_node" in probe["viewer_call"]  # its __init__ reading the scene it was given
+    assert probe["viewer_class_after"][0] == "Viewer" and "BaseWindow" in probe["viewer_class_after"]
+
+
 def test_eyes_are_darker_than_skin(probe):
     m = probe["neutral"]
     for eye in m["eye_luminance"]:
