@@ -142,7 +142,7 @@ def _animate_options(an: argparse.ArgumentParser, exports: bool = True) -> None:
     an.add_argument("--no-calibration", action="store_true", help="fit the rig's own neutral, uncalibrated")
     an.add_argument("--network-prior", type=_non_negative(float), default=None, metavar="NU", help=_NETWORK_PRIOR_HELP)
     an.add_argument("--no-cache", action="store_true", help="neither read nor write the stage cache (tracks, solves, "
-                    "clones; the landmark embedding is kept as every command keeps it)")
+                    "clones; the landmark embedding and the spring shell are kept as every command keeps them)")
     an.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=0, help="MSAA samples under EGL")
     if exports:
         an.add_argument("--csv", type=Path, default=None, help="also write the weights as Live Link Face CSV%(default).0s")

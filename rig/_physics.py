@@ -115,6 +115,9 @@ class PhysicsLayer:
     fixed, free : ndarray of int, optional
         Character vertices held to the animation through the shell, or let move where the
         default boundary holds them (a physics file's, :mod:`rig._physics_file`).
+    cache : bool
+        Read the built shell from ``$PHYSRIG_HOME/shells`` where it is there, and keep it
+        there once built (:mod:`rig._shell_cache`).
     """
 
     #: Shell thicknesses tried in turn when none is given: a coarse or folded mesh (a face
@@ -134,7 +137,7 @@ class PhysicsLayer:
     def __init__(self, rig: Rig, beta=1.0, stiffness: float | None = None, damping: float | None = None,
                  density: float = 1050.0, thickness: float | None = None, physics: bool = True,
                  frequency: float = FREQUENCY, damping_ratio: float = DAMPING_RATIO, cutoff: float = CUTOFF,
-                 translation_cutoff: float = TRANSLATION_CUTOFF, fixed=None, free=None):
+                 translation_cutoff: float = TRANSLATION_CUTOFF, fixed=None, free=None, cache: bool = True):
         self.rig = rig
         self.skin = rig.vertices_of_part(rig.skin_part)
         self.energy = PhysicalRigging(rig, beta)
@@ -149,7 +152,21 @@ class PhysicsLayer:
                        "damping_ratio": damping_ratio, "kind": "vector", "weights": "fem", "flat": self.FLAT}
             self.painted = (np.zeros(0, np.int64) if fixed is None else np.asarray(fixed, np.int64),
                             np.zeros(0, np.int64) if free is None else np.asarray(free, np.int64))
-            self.sim, self.thickness, self.left_out = self._build(rig, F, tries, springs)
+            self.sim, self.thickness, self.left_out = (self._cached_build if cache else self._build)(rig, F, tries,
+                                                                                                  springs)
+
+    def _cached_build(self, rig, F, tries, springs):
+        """:meth:`_build`'s result, from the shell cache (:mod:`rig._shell_cache`) where it holds it."""
+        from rig import _shell_cache
+
+        key = _shell_cache.shell_key(rig.neutral, rig.deltas, F, tries, sorted(springs.items()), *self.painted)
+        found = _shell_cache.load(key)
+        if isinstance(found, tuple) and len(found) == 4 and isinstance(found[0], SecondaryMotion):
+            sim, thickness, left_out, self.skin = found
+            return sim, thickness, left_out
+        built = self._build(rig, F, tries, springs)
+        _shell_cache.store(key, built + (self.skin,))
+        return built
 
     def _build(self, rig, F, tries, springs):
         """The shell under the skin triangles ``F``, at the first thickness of ``tries`` that
