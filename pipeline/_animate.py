@@ -296,13 +296,15 @@ class AnimateRun:
         ``progress``: a :class:`pipeline._progress.StageProgress` (or None for none).
         """
         from pipeline._present import PresenterProcess
+
+        # The picture end's process starts first, before this one's own heavy imports (the
+        # tracker's, a tenth of a second with the other core idle): its imports (most of a
+        # second) come up while the video is probed, the tracker started and the rest of the
+        # set-up done beside the tracking, which sends it its spec.
+        child = None if self.sequential else PresenterProcess()
         from pipeline._stages import Background
         from tracking import FaceTracker
 
-        # The picture end's process starts first, before this one's own heavy imports: its
-        # imports (most of a second) come up while the video is probed, the tracker started
-        # and the rest of the set-up done beside the tracking, which sends it its spec.
-        child = None if self.sequential else PresenterProcess()
         # The tracker's models load meanwhile too, on the other core (unused where the track
         # turns out to be cached).
         self.tracker = Background(lambda: FaceTracker(tracker_options()), "tracker")
