@@ -6,7 +6,8 @@ its boundary, weighing its springs) takes a fifth of a second of CPU at every st
 for the same character, parameters and code. An entry is the pickled build, keyed by all of
 those: physrig's rig code by its fingerprint, numpy's and scipy's versions (whose objects it
 holds), so that no entry is read by code other than what wrote it. An entry that does not
-read back is rebuilt, and the most recently used few are kept.
+read back is rebuilt, the most recently used few are kept, and a write cut short leaves only
+a temporary file, which the next write removes.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from physrig.io import atomic_output
+from physrig.io import atomic_output, clean_stale_partials
 from physrig.paths import cache_home, code_fingerprint
 
 #: Bumped if what an entry holds changes in a way the code's fingerprint does not show.
@@ -65,6 +66,7 @@ def store(key: str, value) -> None:
     """Keep ``value`` under ``key`` (written whole or not at all), and only the newest
     :data:`KEEP` entries; a cache that cannot be written costs the next run the build again."""
     path = _path(key)
+    clean_stale_partials(path.parent)  # what a run killed while writing left, never read
     try:
         with atomic_output(path, "spring shell cache") as tmp:
             tmp.write_bytes(pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))

@@ -69,3 +69,24 @@ def test_other_parameters_get_their_own_entry_and_the_newest_are_kept(default_ri
     assert builds == [] and again.sim.model.stiffness == soft.sim.model.stiffness
     PhysicsLayer(default_rig, frequency=12.0)
     assert len(builds) == 1
+
+
+def test_what_a_killed_write_left_goes_with_the_next_write(default_rig, home):
+    """A run killed while it wrote an entry leaves only its temporary file (never read as an
+    entry); the next write removes it, while a live process's is left alone."""
+    import os
+    import subprocess
+    import sys
+
+    from physrig.io import partial_path
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    folder = home / "shells"
+    folder.mkdir()
+    mine = partial_path(folder / "shell-0.pkl")  # this live process's
+    stale = mine.with_name(mine.name.replace(f".{os.getpid()}@", f".{int(dead.stdout)}@"))
+    for path in (stale, mine):
+        path.write_bytes(b"\0" * 1000)
+    PhysicsLayer(default_rig)
+    assert not stale.exists() and mine.exists()
+    assert len(_entries(home)) == 1
