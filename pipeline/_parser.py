@@ -204,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which face to follow when several are seen: 0 the largest, 1 the next (up to 9)")
     t.add_argument("--no-smoothing", action="store_true", help="raw landmarks, no One Euro filter")
     t.add_argument("--min-cutoff", type=_positive(float), default=0.05, help="One Euro filter: cutoff at rest, Hz")
-    t.add_argument("--filter-beta", type=_non_negative(float), default=30.0,
+    t.add_argument("--filter-beta", type=_non_negative(float), default=100.0,
                    help="One Euro filter: speed coefficient (per face size per second)")
     # The flag's first name, kept working: it read as animate's --beta, which is another thing.
     t.add_argument("--beta", dest="filter_beta", type=_non_negative(float), default=argparse.SUPPRESS,

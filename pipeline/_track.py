@@ -38,7 +38,7 @@ class TrackConfig:
     face_index: int = 0
     smoothing: bool = True
     min_cutoff: float = 0.05
-    filter_beta: float = 30.0
+    filter_beta: float = 100.0
 
 
 def run_track(config: TrackConfig):

@@ -3,8 +3,11 @@
 A first-order low-pass whose cutoff rises with speed: ``f_c = f_min + β |ẋ|``, so a
 still face does not jitter and a fast one does not lag. Speeds are measured in face
 sizes per second (the tracked region's width), so one ``β`` suits near and far faces.
-The defaults were tuned on the astronaut photo played as video (still with sensor-like
-noise, and swaying at 1 Hz): jitter at MediaPipe's level, no measurable lag.
+The defaults were chosen on the astronaut photo played as video (still with sensor-like
+noise, and swaying at 1 Hz) and on the shared footage: a still face's jitter a small
+fraction of a pixel, near MediaPipe's, and a moving face followed as closely as MediaPipe's
+own filter follows it; a lower ``β`` held the landmarks back on every expression, and the
+character made the performer's face a fraction of a frame late.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ class OneEuroParams:
     """
 
     min_cutoff: float = 0.05
-    beta: float = 30.0
+    beta: float = 100.0
     d_cutoff: float = 1.0
 
 
