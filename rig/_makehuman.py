@@ -36,9 +36,12 @@ SHAPE_GAINS = {"browInnerUp": 1.5, "browOuterUpLeft": 2.0, "browOuterUpRight": 2
                "mouthUpperUpRight": 2.0}
 #: The eyes' turns made larger: the face units turn an eye 15 degrees in or out, which
 #: MediaPipe's blendshape network reads as 0.3, and its iris then sits half as far from the
-#: eye's middle as a performer's does where the network reads 0.9. The eyeball turns by this
-#: multiple of its angle; the lids' motion in the shape scales with it.
-EYE_TURN_GAINS = {"eyeLookInLeft": 2.0, "eyeLookInRight": 2.0, "eyeLookOutLeft": 2.0, "eyeLookOutRight": 2.0}
+#: eye's middle as a performer's does where the network reads 0.9; and 10-11 degrees up or
+#: down, which it hardly reads at all, so the character's vertical gaze did not follow the
+#: performer's. The eyeball turns by this multiple of its angle; the lids' motion in the
+#: shape scales with it.
+EYE_TURN_GAINS = {"eyeLookInLeft": 2.0, "eyeLookInRight": 2.0, "eyeLookOutLeft": 2.0, "eyeLookOutRight": 2.0,
+                  "eyeLookUpLeft": 2.0, "eyeLookUpRight": 2.0, "eyeLookDownLeft": 2.0, "eyeLookDownRight": 2.0}
 #: Metres along the skin over which each face unit's motion fades into the vertices it
 #: leaves still: the units stop dead at their supports' edges, which shows as a ridge
 #: across the forehead where the brow raise ends.
