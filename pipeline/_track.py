@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline._progress import progress_bar
+from tracking import OneEuroParams
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,8 @@ class TrackConfig:
     smoothing : bool
         Apply the One Euro filter.
     min_cutoff, filter_beta : float
-        The One Euro filter's cutoff at rest (Hz) and speed coefficient.
+        The One Euro filter's cutoff at rest (Hz) and speed coefficient; by default the
+        filter's own, which ``physrig animate`` tracks with.
     """
 
     video: Path
@@ -37,8 +39,8 @@ class TrackConfig:
     allow_empty: bool = False
     face_index: int = 0
     smoothing: bool = True
-    min_cutoff: float = 0.05
-    filter_beta: float = 100.0
+    min_cutoff: float = OneEuroParams.min_cutoff
+    filter_beta: float = OneEuroParams.beta
 
 
 def run_track(config: TrackConfig):
@@ -49,7 +51,7 @@ def run_track(config: TrackConfig):
     """
     from physrig.io import check_writable
     from render import Mp4Writer, draw_landmarks
-    from tracking import FaceTrackerOptions, OneEuroParams, VideoSource, save_track, track_video
+    from tracking import FaceTrackerOptions, VideoSource, save_track, track_video
 
     check_writable(config.output, "track file")
     if config.overlay is not None:

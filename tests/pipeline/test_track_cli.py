@@ -98,3 +98,16 @@ def test_4k_input_stays_under_1_gb(astronaut, tmp_path):
     peak_mb = int(proc.stdout.split("peak_kb")[1].split()[0]) / 1024
     assert peak_mb < 1024
     assert load_track(tmp_path / "t.npz").present.all()
+
+
+def test_track_filters_as_animate_does_by_default():
+    """``physrig track``'s filter defaults (shown in its --help) are the tracker's own, which
+    ``physrig animate`` tracks with: a track and an animate run of one video agree."""
+    from pipeline._parser import build_parser
+    from pipeline._track import TrackConfig
+    from tracking import OneEuroParams
+
+    args = build_parser().parse_args(["track", "clip.mp4"])
+    config = TrackConfig(video=args.video, output=args.output)
+    assert (args.min_cutoff, args.filter_beta) == (OneEuroParams().min_cutoff, OneEuroParams().beta)
+    assert (config.min_cutoff, config.filter_beta) == (OneEuroParams().min_cutoff, OneEuroParams().beta)
