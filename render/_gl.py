@@ -159,9 +159,15 @@ def _defer_package(name: str) -> None:
     spec = importlib.util.find_spec(name)
     if spec is None or spec.submodule_search_locations is None:
         return  # not installed (the import that needs it says so), or not a package
+    _register_deferred(spec)
+
+
+def _register_deferred(spec) -> ModuleType:
+    """The module of ``spec``, made and registered in ``sys.modules`` with its code not yet run."""
     module = importlib.util.module_from_spec(spec)
     module.__class__ = _Deferred
-    sys.modules[name] = module
+    sys.modules[spec.name] = module
+    return module
 
 
 class _ViewerStandIn:
@@ -188,7 +194,5 @@ def _defer_viewer() -> None:
     spec = importlib.machinery.PathFinder.find_spec("pyrender.viewer", package.submodule_search_locations)
     if spec is None:
         return
-    module = importlib.util.module_from_spec(spec)
-    module.__class__ = _Deferred
+    module = _register_deferred(spec)
     module.Viewer = _ViewerStandIn(module)
-    sys.modules["pyrender.viewer"] = module
