@@ -64,7 +64,7 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
     """
     from physrig.paths import face_model_dir
     from render import FaceRenderer, RenderOptions
-    from rig import LandmarkEmbedding
+    from rig import LandmarkEmbedding, inner_lips_on_their_lips
     from tracking import FaceDetector, LandmarkModel
     from tracking import BlendshapeModel
 
@@ -111,7 +111,10 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
         mask = ~missing
         contour = np.zeros(len(mask), dtype=bool)
         contour[face_oval()] = True
-        embedding = LandmarkEmbedding(tri, bary, mask, contour)
+        # The inner lips' landmarks lie where closed lips touch, so the nearest surface may be
+        # the other lip's: a lower rim's landmark on the upper lip stays there under jawOpen.
+        skin = np.flatnonzero(rig.face_part == rig.part_names.index(rig.skin_part))
+        embedding = inner_lips_on_their_lips(rig.neutral, rig.faces, skin, LandmarkEmbedding(tri, bary, mask, contour))
     if responses:
         # Measured on the character as animate draws it (its shading, framing and paint,
         # which the snapped landmarks place): the look the tracker and the network read
@@ -243,7 +246,7 @@ def _triangulate(views, surface: np.ndarray) -> np.ndarray:
 
 
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 8
+EMBEDDING_RECIPE = 9
 
 
 def cached_embedding(rig, directory: Path):

@@ -40,6 +40,7 @@ from rig._solve import (
     solve_track,
 )
 from rig._integrator import SpringIntegrator
+from rig._lips import inner_lips_on_their_lips
 from rig._spring import SpringModel, SpringState, build_spring_model, fem_weights, node_masses
 from rig._tetra import (
     TetMesh,
@@ -99,6 +100,7 @@ __all__ = [
     "enclosed_volume",
     "eye_texcoords",
     "face_paint",
+    "inner_lips_on_their_lips",
     "iris_texture",
     "estimate_focal",
     "eye_rotations",

@@ -91,6 +91,16 @@ def test_embedding_puts_landmarks_where_they_belong(default_rig, embedded):
         closed = embedding.points(default_rig.neutral + default_rig.deltas[default_rig.names.index(shape)],
                                   default_rig.faces)
         assert closed[upper, 1] - closed[lower, 1] < 0.25 * (pts[upper, 1] - pts[lower, 1])
+    # Each inner-lip landmark on its own lip: the closed lips touch, and a lower rim's
+    # landmark on the upper lip would stay behind when the jaw opens. The lower rim
+    # drops with the outer lower lip (17), the upper rim hardly moves.
+    from rig._lips import LOWER_INNER, UPPER_INNER
+
+    opened = embedding.points(default_rig.neutral + default_rig.deltas[default_rig.names.index("jawOpen")],
+                              default_rig.faces)
+    drop = pts[:, 1] - opened[:, 1]
+    assert (drop[list(LOWER_INNER)] > 0.5 * drop[17]).all(), drop[list(LOWER_INNER)] / drop[17]
+    assert (drop[list(UPPER_INNER)] < 0.35 * drop[17]).all(), drop[list(UPPER_INNER)] / drop[17]
     assert pts[152, 1] < pts[1, 1] - 0.05  # the chin below the nose
     assert embedding.contour.sum() == 36 and embedding.contour[[10, 152, 234, 454]].all()
 
