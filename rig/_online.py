@@ -164,7 +164,11 @@ class OnlineSolver:
                 W0 = np.full((len(held), len(self.rig.names)), np.nan)
                 for k, (weights, _, _) in self._found.items():
                     W0[k] = weights
-                frames = np.intersect1d(least_expressive(W0, times), present)
+                S0 = np.full(W0.shape, np.nan)
+                for k, (_, _, _, s) in enumerate(held):
+                    if s is not None:
+                        S0[k] = s
+                frames = np.intersect1d(least_expressive(W0, times, scores=S0), present)
                 starts = [self._found[k][1:] for k in frames]
             self.offsets, poses = _calibrate(self.rig, self.K, landmarks, frames, starts=starts)
             self.calibration_frames = np.array([held[k][0] for k in frames])

@@ -21,7 +21,7 @@ from rig._gaze import gaze as eye_gaze
 
 #: Bumped when a solve's results change for the same track and rig (the stage cache's solves
 #: made by an older solver are not reused).
-SOLVER_REVISION = 3
+SOLVER_REVISION = 4
 
 
 @dataclass(frozen=True)
@@ -263,13 +263,21 @@ def neutral_scores(embedding, scores, poses) -> np.ndarray:
         return np.nan_to_num(np.nanmedian(scores, axis=0), nan=0.0)
 
 
-def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0) -> np.ndarray:
+def least_expressive(weights: np.ndarray, timestamps: np.ndarray, seconds: float = 1.0,
+                     scores: np.ndarray | None = None) -> np.ndarray:
     """Frame indices (sorted) of the least expressive ``seconds`` of the track: as many
     frames as that many seconds hold (at the median frame step), those with the smallest
     total weight, wherever they fall (all frames of a shorter track). A performer who
     never rests for a whole second still passes through neutral moments, and a contiguous
-    second would carry whatever expression it held into the calibration."""
+    second would carry whatever expression it held into the calibration.
+
+    ``scores`` (n, K), the blendshape network's of the same frames (NaN where none), add
+    their total to each frame's: the uncalibrated fit reads a performer's own face as
+    weights too, which can hide an expression, where the network reads a raised brow as
+    raised on any face."""
     total = np.where(np.isfinite(weights).all(axis=1), np.nansum(weights, axis=1), np.inf)
+    if scores is not None:
+        total = total + np.nansum(scores, axis=1)
     step = float(np.median(np.diff(timestamps))) if len(timestamps) > 1 else 0.0
     count = len(total) if not step > 0 else max(1, int(round(seconds / step)))
     return np.sort(np.argsort(total, kind="stable")[:count])
@@ -325,7 +333,7 @@ def solve_track(track, rig, focal: float | None = None, neutral: tuple[float, fl
                 raise NoFaceError(f"no frame with a face between {neutral[0]} s and {neutral[1]} s for calibration")
         else:
             W0, pose0, _ = run(None)
-            frames = np.intersect1d(least_expressive(W0, track.timestamps), present)
+            frames = np.intersect1d(least_expressive(W0, track.timestamps, scores=scores), present)
             starts = [(pose0[k, :3, :3], pose0[k, :3, 3]) for k in frames]
         offsets, poses = _calibrate(rig, K, landmarks, frames, starts=starts)
         if scores is not None:

@@ -66,3 +66,20 @@ def test_the_least_expressive_second_is_gathered_from_the_calmest_frames():
     assert least_expressive(W, ts).tolist() == [0] + [5] + list(range(7, 15)) + list(range(50, 70))
     short = least_expressive(W[:12], ts[:12])
     assert short.tolist() == list(range(12))
+
+
+def test_the_networks_reading_of_an_expression_keeps_its_frames_out_of_the_calibration():
+    """The uncalibrated fit can read a performer's held expression as little weight (their
+    own face differs from the rig's anyway); the blendshape network's scores, given, count
+    too: of the frames the weights find calmest, those the network reads as a raised brow
+    are passed over for the next calmest."""
+    from rig import least_expressive
+
+    ts = np.arange(90) / 30.0
+    W = np.full((90, 3), 0.5)
+    W[0:40] = 0.1  # 40 calm frames by the fit's weights, more than the second's 30
+    S = np.zeros((90, 2))
+    S[10:20, 1] = 0.9  # ... ten of which hold a brow raise the network reads
+    S[25, :] = np.nan  # a frame the network did not score: its weights alone count
+    assert least_expressive(W, ts).tolist() == list(range(30))
+    assert least_expressive(W, ts, scores=S).tolist() == list(range(10)) + list(range(20, 40))
