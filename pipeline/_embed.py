@@ -246,7 +246,7 @@ def _triangulate(views, surface: np.ndarray) -> np.ndarray:
 
 
 #: Bumped when build_embedding's recipe changes, so cached embeddings are rebuilt.
-EMBEDDING_RECIPE = 9
+EMBEDDING_RECIPE = 10
 
 
 def cached_embedding(rig, directory: Path):

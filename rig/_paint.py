@@ -1,11 +1,12 @@
-"""The look of a rig beyond its parts' colours: lips and eyebrows painted on its skin from
-its landmark embedding, and the eyes' iris texture (the renderer and the GLB share both).
+"""The look of a rig beyond its parts' colours: lips, eyebrows and lash lines painted on its
+skin from its landmark embedding, and the eyes' iris texture (the renderer and the GLB share both).
 
 A bald head of one skin colour reads poorly, to people and to a face tracker reading the
 render (MediaPipe takes a browless forehead for raised brows, and finds the lip line on
 colour as much as on shape). The embedding says where MediaPipe's lip and brow landmarks
 lie on the rig; the skin vertices inside those outlines, seen from the front, get a lip or
-a brow colour, with a soft edge. Inside the mouth, the skin behind the lips and the teeth
+a brow colour, with a soft edge, and a dark band above each upper lid's margin marks its
+edge as lashes do. Inside the mouth, the skin behind the lips and the teeth
 and tongue darken with depth (:func:`mouth_shade`), as a cavity's inside is in shadow. The
 result multiplies the parts' base colours (glTF's COLOR_0), so the renderer and the GLB
 show the same.
@@ -24,15 +25,25 @@ BROWS = (
     (70, 63, 105, 66, 107, 55, 65, 52, 53, 46),  # the performer's right brow: upper row, then lower back
     (300, 293, 334, 296, 336, 285, 295, 282, 283, 276),
 )
+#: Each upper lid's margin, corner to corner (FaceMesh's eye contour): the performer's right
+#: eye, then the left.
+UPPER_LIDS = ((33, 246, 161, 160, 159, 158, 157, 173, 133), (263, 466, 388, 387, 386, 385, 384, 398, 362))
 #: Linear RGB, as part_materials.json.
 LIP_COLOR = (0.56, 0.26, 0.25)
 BROW_COLOR = (0.09, 0.06, 0.045)
+LASH_COLOR = (0.05, 0.035, 0.03)
 #: Width of the soft edge (metres): lips, brows.
 LIP_FEATHER = 0.0015
 BROW_FEATHER = 0.002
 #: How far the brows' paint reaches beyond MediaPipe's outline (metres): its brow points
 #: outline a band about 5 mm tall, two or three vertices of the default head.
 BROW_GROW = 0.0015
+#: The lash line: a dark band this tall (metres) above each upper lid's margin, with this
+#: soft edge. Without it the lid's edge is skin against sclera, which the tracker follows
+#: poorly, so the network read the rig's downward look as partly a blink and hardly read
+#: its wide eyes.
+LASH_HEIGHT = 0.0025
+LASH_FEATHER = 0.001
 #: The mouth's inside darkens with depth behind the lips (metres), as the light that reaches
 #: into a cavity falls: lit as the skin to MOUTH_SHADE_START behind the nearest point of
 #: the lips' outline (the teeth and tongue: to TEETH_LIT behind the front teeth's faces), then
@@ -100,8 +111,8 @@ def _signed_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
 
 
 def face_paint(rig) -> np.ndarray | None:
-    """Per-vertex multipliers (n, 3) of the base colour painting lips and brows on ``rig``'s
-    skin and shading the mouth's inside (:func:`mouth_shade`), or None when the rig has no
+    """Per-vertex multipliers (n, 3) of the base colour painting lips, brows and lash lines on
+    ``rig``'s skin and shading the mouth's inside (:func:`mouth_shade`), or None when the rig has no
     landmark embedding (nothing says where they are)."""
     e = rig.embedding
     if e is None or len(e.triangle) < 468:
@@ -112,9 +123,13 @@ def face_paint(rig) -> np.ndarray | None:
     normals = vertex_normals(V, rig.faces)[0]
     skin_color = np.asarray(part_material("skin")[0])
     paint = np.ones((len(V), 3))
-    for outline, color, feather, grow in ([(LIPS_OUTER, LIP_COLOR, LIP_FEATHER, 0.0)]
-                                          + [(b, BROW_COLOR, BROW_FEATHER, BROW_GROW) for b in BROWS]):
-        ring = marks[list(outline)]
+    rings = [(marks[list(LIPS_OUTER)], LIP_COLOR, LIP_FEATHER, 0.0)]
+    rings += [(marks[list(b)], BROW_COLOR, BROW_FEATHER, BROW_GROW) for b in BROWS]
+    for lid in UPPER_LIDS:  # the margin and the same raised, as one closed outline
+        margin = marks[list(lid)]
+        outline = np.concatenate([margin, (margin + [0.0, LASH_HEIGHT, 0.0])[::-1]])
+        rings.append((outline, LASH_COLOR, LASH_FEATHER, 0.0))
+    for ring, color, feather, grow in rings:
         # Only skin facing forward, near the outline's depth: the back of the head lies under
         # the outline too, seen from the front. The mouth's inside behind the lips takes
         # their colour (as mucosa).

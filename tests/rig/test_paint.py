@@ -26,7 +26,8 @@ def test_lips_and_brows_are_where_a_face_has_them(embedded):
     nose_tip = V[np.argmax(V[:, 2]), 1]
     lips = np.nonzero(paint[:, 0] - paint[:, 1] > 0.15)[0]  # red over green: not a brow's grey
     front = V[:, 1] > V[np.argmax(V[:, 2]), 1]  # above the nose tip: not the mouth's shaded inside
-    brows = np.nonzero((paint.max(axis=1) < 0.3) & front)[0]
+    dark = np.nonzero((paint.max(axis=1) < 0.3) & front)[0]
+    brows, lashes = dark[V[dark, 1] > eye_top - 0.005], dark[V[dark, 1] <= eye_top - 0.005]
     assert len(lips) > 50 and len(brows) > 20
     # Lips below the nose tip and above the chin, no wider than 7 cm; brows just above the
     # eyes (within 3 cm), on both sides.
@@ -34,6 +35,22 @@ def test_lips_and_brows_are_where_a_face_has_them(embedded):
     assert np.ptp(V[lips, 0]) < 0.07
     assert (V[brows, 1] > eye_top - 0.005).all() and (V[brows, 1] < eye_top + 0.03).all()
     assert (V[brows, 0] > 0.01).any() and (V[brows, 0] < -0.01).any()
+    # The lash lines lie on the upper lids, just above their margins, so a blink takes them
+    # down with the lid: within the lash line's height (and its soft edge) of the margin
+    # between the eye's corners, on both eyes, and closing with eyeBlink.
+    from rig._paint import LASH_FEATHER, LASH_HEIGHT, UPPER_LIDS
+
+    e = embedded.embedding
+    marks = np.einsum("lk,lkd->ld", e.bary, V[embedded.faces[e.triangle]])
+    for lid, blink in zip(UPPER_LIDS, ("eyeBlinkRight", "eyeBlinkLeft")):
+        margin = marks[list(lid)]
+        mine = lashes[(V[lashes, 0] >= margin[:, 0].min()) & (V[lashes, 0] <= margin[:, 0].max())]
+        assert len(mine) >= 5, (lid, len(mine))
+        above = V[mine, 1] - np.interp(V[mine, 0], *zip(*sorted(margin[:, :2].tolist())))
+        assert (above > -LASH_FEATHER).all() and (above < LASH_HEIGHT + LASH_FEATHER).all(), above
+        drop = -embedded.deltas[embedded.names.index(blink)][mine, 1]
+        assert np.median(drop) > 0.005, drop
+    assert (np.abs(V[lashes, 0]) > 0.01).all()  # none between the eyes
     # Nothing off the skin is painted but the mouth's inside, which is only shaded (grey).
     skin = embedded.vertices_of_part("skin")
     off = np.setdiff1d(np.arange(len(V)), skin)
