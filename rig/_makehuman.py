@@ -31,8 +31,10 @@ NECK_CUT_DM = 5.8
 #: still closes the lids where it did.
 OPEN_EYES = 0.5
 #: Shapes made stronger than the face units: at their own size MediaPipe's blendshape
-#: network hardly reads the brow raises and the upper lip's raise as what they are named.
-SHAPE_GAINS = {"browInnerUp": 1.5, "browOuterUpLeft": 2.0, "browOuterUpRight": 2.0, "mouthUpperUpLeft": 2.0,
+#: network hardly reads the brow raises and the upper lip's raise as what they are named
+#: (and the brows, at four fifths of these gains, read as not much more than half raised
+#: at full weight).
+SHAPE_GAINS = {"browInnerUp": 1.875, "browOuterUpLeft": 2.5, "browOuterUpRight": 2.5, "mouthUpperUpLeft": 2.0,
                "mouthUpperUpRight": 2.0}
 #: The eyes' turns made larger: the face units turn an eye 15 degrees in or out, which
 #: MediaPipe's blendshape network reads as 0.3, and its iris then sits half as far from the
