@@ -18,7 +18,7 @@ def embedded(default_rig):
     return ensure_embedding(default_rig)
 
 
-def test_lips_and_brows_are_where_a_face_has_them(embedded):
+def test_lips_brows_and_lash_lines_are_where_a_face_has_them(embedded):
     V = embedded.neutral
     paint = face_paint(embedded)
     eyes = np.concatenate([embedded.vertices_of_part(p) for p in ("eye_left", "eye_right")])
@@ -42,15 +42,17 @@ def test_lips_and_brows_are_where_a_face_has_them(embedded):
 
     e = embedded.embedding
     marks = np.einsum("lk,lkd->ld", e.bary, V[embedded.faces[e.triangle]])
+    placed = []
     for lid, blink in zip(UPPER_LIDS, ("eyeBlinkRight", "eyeBlinkLeft")):
         margin = marks[list(lid)]
         mine = lashes[(V[lashes, 0] >= margin[:, 0].min()) & (V[lashes, 0] <= margin[:, 0].max())]
+        placed += mine.tolist()
         assert len(mine) >= 5, (lid, len(mine))
         above = V[mine, 1] - np.interp(V[mine, 0], *zip(*sorted(margin[:, :2].tolist())))
         assert (above > -LASH_FEATHER).all() and (above < LASH_HEIGHT + LASH_FEATHER).all(), above
         drop = -embedded.deltas[embedded.names.index(blink)][mine, 1]
         assert np.median(drop) > 0.005, drop
-    assert (np.abs(V[lashes, 0]) > 0.01).all()  # none between the eyes
+    assert sorted(placed) == sorted(lashes.tolist())  # nothing dark below the brows but the lash lines
     # Nothing off the skin is painted but the mouth's inside, which is only shaded (grey).
     skin = embedded.vertices_of_part("skin")
     off = np.setdiff1d(np.arange(len(V)), skin)
