@@ -5,8 +5,8 @@ A bald head of one skin colour reads poorly, to people and to a face tracker rea
 render (MediaPipe takes a browless forehead for raised brows, and finds the lip line on
 colour as much as on shape). The embedding says where MediaPipe's lip and brow landmarks
 lie on the rig; the skin vertices inside those outlines, seen from the front, get a lip or
-a brow colour, with a soft edge, and a dark band above each upper lid's margin marks its
-edge as lashes do. Inside the mouth, the skin behind the lips and the teeth
+a brow colour, with a soft edge, and where the rig has eyes a dark band above each upper
+lid's margin marks its edge as lashes do. Inside the mouth, the skin behind the lips and the teeth
 and tongue darken with depth (:func:`mouth_shade`), as a cavity's inside is in shadow. The
 result multiplies the parts' base colours (glTF's COLOR_0), so the renderer and the GLB
 show the same.
@@ -125,7 +125,9 @@ def face_paint(rig) -> np.ndarray | None:
     paint = np.ones((len(V), 3))
     rings = [(marks[list(LIPS_OUTER)], LIP_COLOR, LIP_FEATHER, 0.0)]
     rings += [(marks[list(b)], BROW_COLOR, BROW_FEATHER, BROW_GROW) for b in BROWS]
-    for lid in UPPER_LIDS:  # the margin and the same raised, as one closed outline
+    # Only around eyes: on a character whose skin covers them, a lash line reads as a shut eye.
+    eyes = any(part_role(name) == "eye" for name in rig.part_names)
+    for lid in UPPER_LIDS if eyes else ():  # the margin and the same raised, as one closed outline
         margin = marks[list(lid)]
         outline = np.concatenate([margin, (margin + [0.0, LASH_HEIGHT, 0.0])[::-1]])
         rings.append((outline, LASH_COLOR, LASH_FEATHER, 0.0))
