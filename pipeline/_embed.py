@@ -113,8 +113,8 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
         contour[face_oval()] = True
         # The inner lips' landmarks lie where closed lips touch, so the nearest surface may be
         # the other lip's: a lower rim's landmark on the upper lip stays there under jawOpen.
-        skin = np.flatnonzero(rig.face_part == rig.part_names.index(rig.skin_part))
-        embedding = inner_lips_on_their_lips(rig.neutral, rig.faces, skin, LandmarkEmbedding(tri, bary, mask, contour))
+        embedding = inner_lips_on_their_lips(rig.neutral, rig.faces, rig.face_indices_of_part(rig.skin_part),
+                                             LandmarkEmbedding(tri, bary, mask, contour))
     if responses:
         # Measured on the character as animate draws it (its shading, framing and paint,
         # which the snapped landmarks place): the look the tracker and the network read

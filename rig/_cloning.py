@@ -190,10 +190,10 @@ def _lip_groups(source: Rig, target: Rig, embedding: LandmarkEmbedding, groups: 
     """The correspondence groups with the skin's split along the lip line (``rig._lips``)."""
     if len(embedding.triangle) < 468:
         return groups
-    skin_faces = np.flatnonzero(source.face_part == source.part_names.index(source.skin_part))
+    skin_faces = source.face_indices_of_part(source.skin_part)
     labels = []
     for rig, e, faces in ((source, source.embedding, skin_faces),
-                          (target, embedding, np.flatnonzero(target.face_part == target.part_names.index(target.skin_part)))):
+                          (target, embedding, target.face_indices_of_part(target.skin_part))):
         labels.append(lip_sides(rig.neutral, rig.faces, faces, e.points(rig.neutral, rig.faces), e.mask))
     return split_lips(groups, skin_faces, source.faces, *labels)
 
@@ -278,7 +278,7 @@ def clone_rig(source: Rig, target: Rig, source_points: np.ndarray, target_points
     centre = D.mean(axis=0)
     plan = plan_parts(source, target, D)
     groups = part_groups(source, TF, target.face_part, plan.source_part, len(T))
-    target_skin = np.flatnonzero(target.face_part == target.part_names.index(target.skin_part))
+    target_skin = target.face_indices_of_part(target.skin_part)
     embedding = None
     if source.embedding is not None:
         embedding, P = carry_embedding(source.embedding, source, warp, T, TF, target_skin, target.face_part, plan)

@@ -409,9 +409,13 @@ class Rig:
         fleshy = [k for k, name in enumerate(self.part_names) if part_role(name) in ("skin", None)]
         return self.part_names[max(fleshy or range(len(self.part_names)), key=lambda k: counts[k])]
 
+    def face_indices_of_part(self, part: str) -> np.ndarray:
+        """Indices into ``faces`` of the triangles of ``part``."""
+        return np.flatnonzero(self.face_part == self.part_names.index(part))
+
     def faces_of_part(self, part: str) -> np.ndarray:
         """The triangles (m, 3) of ``part``."""
-        return self.faces[self.face_part == self.part_names.index(part)]
+        return self.faces[self.face_indices_of_part(part)]
 
     def vertices_of_part(self, part: str) -> np.ndarray:
         """Sorted indices of the vertices used by the triangles of ``part``."""
