@@ -5,10 +5,13 @@ non-headless OpenCV).
     python _mediapipe_worker.py TASK FRAMES.npy OUT.npz MODE FPS      (landmarks: points, times)
     python _mediapipe_worker.py TASK VIDEO.mp4 OUT.npz blendshapes     (scores, names, fps)
     python _mediapipe_worker.py TASK FRAMES.npy OUT.npz blendshapes    (the same, IMAGE mode)
+    python _mediapipe_worker.py TASK VIDEO.mp4 OUT.npz pose            (matrices)
 
 The second form decodes the video itself (OpenCV, its rotation applied) in VIDEO mode at
 the container's frame rate and writes the 52 blendshape scores of every frame (NaN where
-no face was found), "_neutral" included; the third scores still images one by one.
+no face was found), "_neutral" included; the third scores still images one by one. The
+fourth writes MediaPipe's own head pose: its facial transformation matrix per frame (4, 4;
+NaN where no face was found).
 """
 
 import sys
@@ -77,8 +80,28 @@ def blendshapes(task: str, video: str, out_path: str) -> None:
     np.savez(out_path, scores=out, names=np.asarray(names or []), fps=fps)
 
 
+def pose(task: str, video: str, out_path: str) -> None:
+    import cv2
+
+    cap = cv2.VideoCapture(video)
+    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
+    options = vision.FaceLandmarkerOptions(base_options=mp_python.BaseOptions(model_asset_path=task),
+                                           running_mode=vision.RunningMode.VIDEO, num_faces=1,
+                                           output_facial_transformation_matrixes=True)
+    matrices = []
+    with vision.FaceLandmarker.create_from_options(options) as lm:
+        for i, rgb in enumerate(_decode(cap)):
+            image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb))
+            res = lm.detect_for_video(image, int(round(1000 * i / fps)))
+            found = res.facial_transformation_matrixes
+            matrices.append(np.asarray(found[0], dtype=np.float64) if found else np.full((4, 4), np.nan))
+    np.savez(out_path, matrices=np.asarray(matrices).reshape(-1, 4, 4))
+
+
 if __name__ == "__main__":
     if sys.argv[4] == "blendshapes":
         blendshapes(sys.argv[1], sys.argv[2], sys.argv[3])
+    elif sys.argv[4] == "pose":
+        pose(sys.argv[1], sys.argv[2], sys.argv[3])
     else:
         landmarks(sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4], float(sys.argv[5]))

@@ -22,7 +22,10 @@ it (eyeBlink and eyeSquint should be near 0), with a one-sided blink that checks
 tools name the sides alike. Then the synthetic chain (``physrig synth``, ``track``,
 ``solve``, no focal length and no neutral start given) per seed: the weights' MAE over
 the shapes the performance exercises (truth above 0.1 in some frame), each such shape's
-MAE and r, and the head rotation's error (median, p90, max).
+MAE and r, and the head rotation's error (median, p90, max); beside it, what bounds it
+(benchmarks/_pose_anchors.py): the pose fitted with the true weights and focal length,
+MediaPipe's own head pose on the same videos, and how much of each badly recovered
+shape's landmark motion the tracker follows.
 """
 
 from __future__ import annotations
@@ -181,10 +184,14 @@ def neutral_check(py, task, work: Path) -> None:
         print(f"the rig's {shape} alone: MediaPipe {shape} {s[shape][i]:.2f}, {other} {s[other][i]:.2f}")
 
 
-def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str]) -> None:
-    from rig import load_performance
+def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str], py: Path, task: Path) -> None:
+    from _pose_anchors import mediapipe_rotations, rotations_with_true_weights, tracked_share
+    from pipeline import default_rig_path, ensure_embedding
+    from rig import load_performance, load_rig
+    from tracking import load_track
 
-    errors, rots = [], []
+    rig = ensure_embedding(load_rig(default_rig_path()))
+    errors, rots, floor, peer = [], [], [], []
     for seed in seeds:
         d = work / f"synth{seed}"
         physrig("synth", "-o", d, "--seconds", seconds, "--random-state", seed)
@@ -203,7 +210,13 @@ def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str]) ->
               f"max {max(r):.2f} deg", flush=True)
         errors.append((W, T, ex))
         rots += r
-    print(f"all seeds: rotation median {np.median(rots):.2f} p90 {np.percentile(rots, 90):.2f} max {max(rots):.2f} deg")
+        floor += list(rotations_with_true_weights(rig, load_track(d / "track.npz").landmarks, truth))
+        peer += list(mediapipe_rotations(py, task, d / "video.mp4", REPO / "benchmarks" / "_mediapipe_worker.py", truth))
+    spread = lambda r: f"median {np.median(r):.2f} p90 {np.percentile(r, 90):.2f} max {max(r):.2f} deg"  # noqa: E731
+    print(f"all seeds: rotation {spread(rots)}")
+    print(f"  the pose fitted with the true weights and focal length (what the tracked landmarks allow): {spread(floor)}")
+    print(f"  MediaPipe's own head pose, its best constant offset removed: {spread(peer)}; physrig's median is "
+          f"{np.median(rots) / np.median(peer):.2f} of MediaPipe's")
     rows = []
     for i, n in enumerate(names):
         used = [(W[:, i], T[:, i]) for W, T, ex in errors if ex[i]]
@@ -213,6 +226,9 @@ def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str]) ->
     print(f"exercised shapes ({len(rows)}), MAE over them {np.mean([m for _, m, _ in rows]):.4f}, worst "
           f"{max(m for _, m, _ in rows):.3f}: " + ", ".join(f"{n} {m:.3f} (r {c:.2f})"
                                                              for n, m, c in sorted(rows, key=lambda x: -x[1])))
+    share = tracked_share(rig)
+    print("  of the landmarks' motion under each shape above 0.06, the tracker follows: " + ", ".join(
+        f"{n} {100 * share[rig.names.index(n)]:.0f}%" for n, m, _ in sorted(rows, key=lambda x: -x[1]) if m > 0.06))
 
 
 def main() -> None:
@@ -243,7 +259,7 @@ def main() -> None:
               f"L-R gap {med('gaps'):.2f}; contact sheets in {args.out}")
     neutral_check(py, task, args.out)
     if not args.no_synthetic:
-        synthetic(args.seeds, args.seconds, args.out, prior)
+        synthetic(args.seeds, args.seconds, args.out, prior, py, task)
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 
