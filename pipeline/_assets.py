@@ -29,7 +29,7 @@ from physrig.paths import cache_home
 
 MANIFEST = "manifest.json"
 #: Bumped when an asset's recipe changes, so caches built by an older physrig are rebuilt.
-RECIPES = {"rig": 8, "face_landmarker": 5}
+RECIPES = {"rig": 9, "face_landmarker": 5}
 RIG_FILE = "head_rig.npz"
 RIG_GLB = "head_rig.glb"
 

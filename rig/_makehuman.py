@@ -44,6 +44,14 @@ SHAPE_GAINS = {"browInnerUp": 1.875, "browOuterUpLeft": 2.5, "browOuterUpRight":
 #: shape scales with it.
 EYE_TURN_GAINS = {"eyeLookInLeft": 2.0, "eyeLookInRight": 2.0, "eyeLookOutLeft": 2.0, "eyeLookOutRight": 2.0,
                   "eyeLookUpLeft": 2.0, "eyeLookUpRight": 2.0, "eyeLookDownLeft": 2.0, "eyeLookDownRight": 2.0}
+#: Looking up, the lower lids rise by this share of what the face units lift them. The units
+#: (at EYE_TURN_GAINS) lift each lower lid twice as far as its upper lid, 5 mm against 2.5,
+#: over the iris's lower edge, and MediaPipe's blendshape network read the default head
+#: looking up as squinting (eyeSquint 0.60/0.29, eyeLookUp 0.34); in an upward gaze the
+#: upper lid follows the eye and the lower one rises little. The share fades in over
+#: LID_SPLIT_M below the eyeball's centre, to 1 as far above it.
+LOOK_UP_LOWER_LID = 0.3
+LID_SPLIT_M = 0.002
 #: Metres along the skin over which each face unit's motion fades into the vertices it
 #: leaves still: the units stop dead at their supports' edges, which shows as a ridge
 #: across the forehead where the brow raise ends.
@@ -156,6 +164,7 @@ def build_head_rig(obj_text: str, targets: Mapping[str, str], neck_cut_dm: float
     ])
     eyes = [np.unique(F[face_part == k]) for k, part in enumerate(PART_GROUPS) if part.startswith("eye_")]
     V, deltas = tune_shapes(V, deltas, names, eyes)
+    deltas = still_lower_lids(V, deltas, names, eyes)
     deltas = still_corners(deltas, names)
     skin_faces = F[face_part == 0]
     deltas = soften_supports(V, skin_faces, deltas, SUPPORT_FADE)
@@ -173,6 +182,25 @@ def still_corners(deltas: np.ndarray, names, fade: tuple[float, float] = CORNER_
         pull = np.linalg.norm(deltas[names.index(f"mouthSmile{side}")], axis=1)
         t = np.clip((pull / pull.max() - lo) / (hi - lo), 0.0, 1.0)
         deltas[names.index(f"mouthUpperUp{side}")] *= (1.0 - t * t * (3.0 - 2.0 * t))[:, None]
+    return deltas
+
+
+def still_lower_lids(V: np.ndarray, deltas: np.ndarray, names, eyes, share: float = LOOK_UP_LOWER_LID,
+                     split: float = LID_SPLIT_M) -> np.ndarray:
+    """The shapes with each side's eyeLookUp moving the vertices below its eyeball's centre
+    by ``share`` of their motion, ``split`` metres or more below it (a smoothstep to the
+    full motion ``split`` above it); the eyeballs (``eyes``, vertex index arrays) and
+    every other shape unchanged. The side's eyeball is the one its shape moves most."""
+    deltas = deltas.copy()
+    on_eye = np.zeros(len(V), dtype=bool)
+    for v in eyes:
+        on_eye[v] = True
+    for side in ("Left", "Right"):
+        k = names.index(f"eyeLookUp{side}")
+        eye = max(eyes, key=lambda v: float(np.abs(deltas[k, v]).max()))
+        t = np.clip((V[:, 1] - V[eye, 1].mean() + split) / (2.0 * split), 0.0, 1.0)
+        keep = share + (1.0 - share) * t * t * (3.0 - 2.0 * t)
+        deltas[k, ~on_eye] *= keep[~on_eye, None]
     return deltas
 
 

@@ -127,6 +127,58 @@ def test_tuned_shapes_open_the_eyes_and_keep_the_blinks_closing_where_they_did()
     np.testing.assert_array_equal(D2[untouched], D[untouched])
 
 
+def test_looking_up_lifts_the_upper_lids_further_than_the_lower_ones(default_rig):
+    """In an upward gaze the upper lid follows the eye and the lower lid rises little
+    (a lower lid lifted over the iris reads as a squint): on the default head, each side's
+    eyeLookUp lifts the skin above its eyeball's centre (the upper lid, at least 2 mm)
+    further than the skin below it: less than three quarters as far (the face units lift
+    the lower lid twice as far)."""
+    r = default_rig
+    skin = r.vertices_of_part("skin")
+    for side, part in (("Left", "eye_left"), ("Right", "eye_right")):
+        k = r.names.index(f"eyeLookUp{side}")
+        eye = r.vertices_of_part(part)
+        centre = r.neutral[eye].mean(axis=0)
+        rise = r.deltas[k, skin, 1]
+        near = np.abs(r.neutral[skin, 0] - centre[0]) < 0.02  # within 2 cm of the eye's middle, across
+        lower = rise[near & (r.neutral[skin, 1] < centre[1] - 0.002)].max()
+        upper = rise[near & (r.neutral[skin, 1] > centre[1] + 0.002)].max()
+        assert upper >= 0.002, f"{side}: the upper lid rises {1000 * upper:.1f} mm"
+        assert lower < 0.75 * upper, f"{side}: lower lid {1000 * lower:.1f} mm, upper {1000 * upper:.1f} mm"
+
+
+def test_still_lower_lids_scales_only_the_look_up_below_each_eye():
+    """On made-up shapes: below the split, each side's eyeLookUp keeps the given share of
+    its motion, above it all of it, between a share from one to the other rising with the
+    height; the eyeballs and every other shape are unchanged."""
+    from rig._makehuman import still_lower_lids
+    from rig._rig import arkit_names
+
+    names = arkit_names()
+    rng = np.random.default_rng(2)
+    skin = rng.uniform(-0.01, 0.01, size=(300, 3))
+    balls = [np.array([0.03, 0.0, 0.0]) + 0.001 * rng.normal(size=(20, 3)),
+             np.array([-0.03, 0.0, 0.0]) + 0.001 * rng.normal(size=(20, 3))]
+    V = np.vstack([skin, *balls])
+    eyes = [np.arange(300, 320), np.arange(320, 340)]
+    D = rng.normal(size=(len(names), len(V), 3))
+    for side, eye, other in (("Left", eyes[0], eyes[1]), ("Right", eyes[1], eyes[0])):
+        D[names.index(f"eyeLookUp{side}"), other] = 0.0  # each side's shape turns its own eyeball only
+    D2 = still_lower_lids(V, D, names, eyes, share=0.3, split=0.002)
+    for side, eye in (("Left", eyes[0]), ("Right", eyes[1])):
+        k = names.index(f"eyeLookUp{side}")
+        y = skin[:, 1] - V[eye, 1].mean()
+        np.testing.assert_allclose(D2[k, :300][y <= -0.002], 0.3 * D[k, :300][y <= -0.002])
+        np.testing.assert_array_equal(D2[k, :300][y >= 0.002], D[k, :300][y >= 0.002])
+        between = np.abs(y) < 0.002
+        scale = D2[k, :300][between, 0] / D[k, :300][between, 0]
+        order = np.argsort(y[between])
+        assert between.sum() > 50 and np.all(np.diff(scale[order]) >= -1e-12) and np.all((scale > 0.3) & (scale < 1))
+        np.testing.assert_array_equal(D2[k, 300:], D[k, 300:])
+    untouched = [k for k, n in enumerate(names) if not n.startswith("eyeLookUp")]
+    np.testing.assert_array_equal(D2[untouched], D[untouched])
+
+
 def test_the_upper_lip_raise_leaves_the_corners_that_the_smile_moves_most():
     """On made-up shapes: each side's mouthUpperUp keeps its motion where that side's smile
     moves the skin less than the fade's first fraction of its largest motion, has none past
