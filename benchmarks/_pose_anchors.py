@@ -51,6 +51,8 @@ def mediapipe_rotations(py: Path, task: Path, video: Path, worker: Path, truth: 
         M = np.load(out)["matrices"]
     n = min(len(M), len(truth["pose_camera"]))
     found = np.isfinite(M[:n, 0, 0])
+    if not found.any():
+        raise SystemExit(f"MediaPipe found no face in {video}")
     U, _, Vt = np.linalg.svd(M[:n][found, :3, :3])
     theirs = U @ Vt  # the rotation of each matrix (it may carry a scale)
     ours = CV_TO_GL @ truth["pose_camera"][:n][found, :3, :3]

@@ -44,12 +44,11 @@ SHAPE_GAINS = {"browInnerUp": 1.875, "browOuterUpLeft": 2.5, "browOuterUpRight":
 #: shape scales with it.
 EYE_TURN_GAINS = {"eyeLookInLeft": 2.0, "eyeLookInRight": 2.0, "eyeLookOutLeft": 2.0, "eyeLookOutRight": 2.0,
                   "eyeLookUpLeft": 2.0, "eyeLookUpRight": 2.0, "eyeLookDownLeft": 2.0, "eyeLookDownRight": 2.0}
-#: Looking up, the lower lids rise by this share of what the face units lift them. The units
-#: (at EYE_TURN_GAINS) lift each lower lid twice as far as its upper lid, 5 mm against 2.5,
-#: over the iris's lower edge, and MediaPipe's blendshape network read the default head
-#: looking up as squinting (eyeSquint 0.60/0.29, eyeLookUp 0.34); in an upward gaze the
-#: upper lid follows the eye and the lower one rises little. The share fades in over
-#: LID_SPLIT_M below the eyeball's centre, to 1 as far above it.
+#: Looking up, the lower lids rise by this share of what the face units lift them: the units
+#: lift each lower lid about twice as far as its upper lid, over the iris's lower edge,
+#: which MediaPipe's blendshape network reads as a squint more than as a look up; in an
+#: upward gaze the upper lid follows the eye and the lower one rises little. The share
+#: fades in over LID_SPLIT_M below the eyeball's centre, to 1 as far above it.
 LOOK_UP_LOWER_LID = 0.3
 LID_SPLIT_M = 0.002
 #: Metres along the skin over which each face unit's motion fades into the vertices it
@@ -192,6 +191,8 @@ def still_lower_lids(V: np.ndarray, deltas: np.ndarray, names, eyes, share: floa
     full motion ``split`` above it); the eyeballs (``eyes``, vertex index arrays) and
     every other shape unchanged. The side's eyeball is the one its shape moves most."""
     deltas = deltas.copy()
+    if not len(eyes):
+        return deltas
     on_eye = np.zeros(len(V), dtype=bool)
     for v in eyes:
         on_eye[v] = True
