@@ -7,6 +7,9 @@
 - The peer: MediaPipe's own head pose (its facial transformation matrix) on the same
   video, with the best constant rotation between its face model and the rig removed
   (which physrig's figure does not get).
+- How well the embedding models the tracker on the neutral head: its landmarks' error
+  (pixels) against where the tracker puts them, on renders from directions of the view
+  grid, half way between them, and moved off the picture's middle.
 - What the tracker sees of a shape: the tracked landmarks' motion under it, as measured
   when the embedding was built, projected onto its surface points' motion.
 """
@@ -70,3 +73,50 @@ def tracked_share(rig) -> np.ndarray:
     tracked = emb.basis(rig)[emb.mask, :2]
     power = np.sum(surface * surface, axis=(0, 1))
     return np.where(power > 1e-12, np.sum(tracked * surface, axis=(0, 1)) / np.maximum(power, 1e-12), np.nan)
+
+
+def view_model_errors(rig) -> dict[str, tuple[float, float]]:
+    """Per set of views (on the grid, half way between, off-centre): the RMS pixel error
+    of the embedding's model of the neutral's landmarks (surface points plus view offsets)
+    and of the surface points alone, against the tracker on renders as animate draws the
+    head (640x480), tracked as the embedding was (detection, then two refinements)."""
+    from physrig.axes import CV_TO_GL as to_camera
+    from physrig.paths import face_model_dir
+    from pipeline._look import render_options
+    from pipeline._poses import view_pose
+    from render import FaceRenderer
+    from rig import FitOptions, SubspaceFitter, face_paint
+    from tracking import FaceDetector, LandmarkModel
+
+    models = face_model_dir()
+    detector = FaceDetector(models / "face_detector.onnx")
+    landmarks = LandmarkModel(models / "face_landmarks_detector.onnx")
+    yaw, pitch = rig.embedding.view_yaw, rig.embedding.view_pitch
+    y1, p1 = float(yaw[len(yaw) // 2 + 1]), float(pitch[len(pitch) // 2 + 1])  # the grid's first step each way
+    views = {"on the grid": [(0, 0, 0, 0), (y1, 0, 0, 0), (y1, p1, 0, 0), (-y1, -p1, 0, 0)],
+             "half way between": [(y1 / 2, 0, 0, 0), (y1 / 2, p1 / 2, 0, 0), (-y1 / 2, -p1 / 2, 0, 0),
+                                  (1.5 * y1, p1 / 2, 0, 0)],
+             "2 cm off the middle": [(0, 0, 0.02, 0), (0, 0, 0, 0.02), (y1, 0, 0.02, 0.01)]}
+    out = {}
+    with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names), render_options(640, 480),
+                      depth=False, paint=face_paint(rig)) as renderer:
+        fitter = SubspaceFitter(rig, renderer.camera.intrinsics(), options=FitOptions())
+        still = np.zeros(len(rig.names))
+        for name, cases in views.items():
+            model, surface = [], []
+            for y, p, x, z in cases:
+                pose = view_pose(-y, p)
+                pose[:3, 3] = (x, z, 0.0)
+                image = renderer.render(rig.neutral, pose).color
+                result = landmarks.run(image, max(detector.detect(image), key=lambda d: d.area).roi())
+                for _ in range(2):
+                    result = landmarks.run(image, result.next_roi())
+                seen = result.points[:, :2][fitter.mask]
+                world = np.linalg.inv(renderer.camera.pose) @ pose
+                R, t = to_camera @ world[:3, :3], to_camera @ world[:3, 3]
+                for points, rows in ((fitter.model_points(still, R, t), model), (fitter.shape(still), surface)):
+                    u, _ = fitter.project(points, R, t)
+                    rows.append(np.mean(np.sum((u[fitter.mask] - seen) ** 2, axis=1)))
+            out[name] = (float(np.sqrt(np.mean(model))), float(np.sqrt(np.mean(surface))))
+    return out
+

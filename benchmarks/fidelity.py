@@ -185,7 +185,7 @@ def neutral_check(py, task, work: Path) -> None:
 
 
 def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str], py: Path, task: Path) -> None:
-    from _pose_anchors import mediapipe_rotations, rotations_with_true_weights, tracked_share
+    from _pose_anchors import mediapipe_rotations, rotations_with_true_weights, tracked_share, view_model_errors
     from pipeline import default_rig_path, ensure_embedding
     from rig import load_performance, load_rig
     from tracking import load_track
@@ -217,6 +217,8 @@ def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str], py
     print(f"  the pose fitted with the true weights and focal length (what the tracked landmarks allow): {spread(floor)}")
     print(f"  MediaPipe's own head pose, its best constant offset removed: {spread(peer)}; physrig's median is "
           f"{np.median(rots) / np.median(peer):.2f} of MediaPipe's")
+    print("  the neutral's landmarks as the embedding models them, against the tracker (RMS px; surface points "
+          "alone): " + ", ".join(f"{k} {m:.2f} ({s:.2f})" for k, (m, s) in view_model_errors(rig).items()))
     rows = []
     for i, n in enumerate(names):
         used = [(W[:, i], T[:, i]) for W, T, ex in errors if ex[i]]
