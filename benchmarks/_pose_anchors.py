@@ -85,14 +85,14 @@ def view_model_errors(rig) -> dict[str, tuple[float, float]]:
     from pipeline._look import render_options
     from pipeline._poses import view_pose
     from render import FaceRenderer
-    from rig import FitOptions, SubspaceFitter, face_paint
+    from rig import SubspaceFitter, face_paint
     from tracking import FaceDetector, LandmarkModel
 
     models = face_model_dir()
     detector = FaceDetector(models / "face_detector.onnx")
     landmarks = LandmarkModel(models / "face_landmarks_detector.onnx")
-    yaw, pitch = rig.embedding.view_yaw, rig.embedding.view_pitch
-    y1, p1 = float(yaw[len(yaw) // 2 + 1]), float(pitch[len(pitch) // 2 + 1])  # the grid's first step each way
+    grid_yaw, grid_pitch = rig.embedding.view_yaw, rig.embedding.view_pitch
+    y1, p1 = float(grid_yaw[len(grid_yaw) // 2 + 1]), float(grid_pitch[len(grid_pitch) // 2 + 1])  # one step each way
     views = {"on the grid": [(0, 0, 0, 0), (y1, 0, 0, 0), (y1, p1, 0, 0), (-y1, -p1, 0, 0)],
              "half way between": [(y1 / 2, 0, 0, 0), (y1 / 2, p1 / 2, 0, 0), (-y1 / 2, -p1 / 2, 0, 0),
                                   (1.5 * y1, p1 / 2, 0, 0)],
@@ -100,13 +100,13 @@ def view_model_errors(rig) -> dict[str, tuple[float, float]]:
     out = {}
     with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names), render_options(640, 480),
                       depth=False, paint=face_paint(rig)) as renderer:
-        fitter = SubspaceFitter(rig, renderer.camera.intrinsics(), options=FitOptions())
+        fitter = SubspaceFitter(rig, renderer.camera.intrinsics())
         still = np.zeros(len(rig.names))
         for name, cases in views.items():
             model, surface = [], []
-            for y, p, x, z in cases:
-                pose = view_pose(-y, p)
-                pose[:3, 3] = (x, z, 0.0)
+            for yaw, pitch, dx, dy in cases:  # degrees, and metres across and up the picture
+                pose = view_pose(-yaw, pitch)
+                pose[:3, 3] = (dx, dy, 0.0)
                 image = renderer.render(rig.neutral, pose).color
                 result = landmarks.run(image, max(detector.detect(image), key=lambda d: d.area).roi())
                 for _ in range(2):

@@ -43,6 +43,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 FOOTAGE = REPO.parent / "shared" / "footage"
+WORKER = REPO / "benchmarks" / "_mediapipe_worker.py"
 sys.path.insert(0, str(REPO / "benchmarks"))
 sys.path.insert(0, str(REPO))
 
@@ -63,7 +64,7 @@ def mediapipe_scores(py: Path, task: Path, source: Path) -> dict[str, np.ndarray
     name -> (T,) array, NaN where it found no face."""
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "s.npz"
-        subprocess.run([str(py), str(REPO / "benchmarks" / "_mediapipe_worker.py"), str(task), str(source), str(out),
+        subprocess.run([str(py), str(WORKER), str(task), str(source), str(out),
                         "blendshapes"], check=True, capture_output=True)
         z = np.load(out)
         return {str(n): z["scores"][:, i] for i, n in enumerate(z["names"]) if n != "_neutral"}
@@ -211,10 +212,11 @@ def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str], py
         errors.append((W, T, ex))
         rots += r
         floor += list(rotations_with_true_weights(rig, load_track(d / "track.npz").landmarks, truth))
-        peer += list(mediapipe_rotations(py, task, d / "video.mp4", REPO / "benchmarks" / "_mediapipe_worker.py", truth))
+        peer += list(mediapipe_rotations(py, task, d / "video.mp4", WORKER, truth))
     spread = lambda r: f"median {np.median(r):.2f} p90 {np.percentile(r, 90):.2f} max {max(r):.2f} deg"  # noqa: E731
     print(f"all seeds: rotation {spread(rots)}")
-    print(f"  the pose fitted with the true weights and focal length (what the tracked landmarks allow): {spread(floor)}")
+    print("  the pose fitted with the true weights and focal length (what the tracked landmarks allow): "
+          + spread(floor))
     print(f"  MediaPipe's own head pose, its best constant offset removed: {spread(peer)}; physrig's median is "
           f"{np.median(rots) / np.median(peer):.2f} of MediaPipe's")
     print("  the neutral's landmarks as the embedding models them, against the tracker (RMS px; surface points "
