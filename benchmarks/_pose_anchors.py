@@ -108,9 +108,7 @@ def view_model_errors(rig) -> dict[str, tuple[float, float]]:
                 pose = view_pose(-yaw, pitch)
                 pose[:3, 3] = (dx, dy, 0.0)
                 image = renderer.render(rig.neutral, pose).color
-                result = landmarks.run(image, max(detector.detect(image), key=lambda d: d.area).roi())
-                for _ in range(2):
-                    result = landmarks.run(image, result.next_roi())
+                result = landmarks.refined(image, max(detector.detect(image), key=lambda d: d.area).roi())
                 seen = result.points[:, :2][fitter.mask]
                 world = np.linalg.inv(renderer.camera.pose) @ pose
                 R, t = to_camera @ world[:3, :3], to_camera @ world[:3, 3]

@@ -187,11 +187,11 @@ def neutral_check(py, task, work: Path) -> None:
 
 def synthetic(seeds: list[int], seconds: float, work: Path, prior: list[str], py: Path, task: Path) -> None:
     from _pose_anchors import mediapipe_rotations, rotations_with_true_weights, tracked_share, view_model_errors
-    from pipeline import default_rig_path, ensure_embedding
-    from rig import load_performance, load_rig
+    from pipeline._embed import default_embedded_rig
+    from rig import load_performance
     from tracking import load_track
 
-    rig = ensure_embedding(load_rig(default_rig_path()))
+    rig = default_embedded_rig()
     errors, rots, floor, peer = [], [], [], []
     for seed in seeds:
         d = work / f"synth{seed}"

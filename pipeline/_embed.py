@@ -77,9 +77,7 @@ def build_embedding(rig, views=VIEWS, model_dir: Path | None = None, size=(640, 
         faces = detector.detect(frame.color)
         if not faces:
             return None
-        result = model.run(frame.color, max(faces, key=lambda d: d.area).roi())
-        for _ in range(2):  # refine from its own landmarks, as the tracker does
-            result = model.run(frame.color, result.next_roi())
+        result = model.refined(frame.color, max(faces, key=lambda d: d.area).roi())
         return result.points if result.presence >= 0.5 else None
 
     estimates = []

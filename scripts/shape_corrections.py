@@ -76,9 +76,7 @@ class Reader:
     def track(self, V):
         image = self.renderer.render(V).color
         faces = self.detector.detect(image)
-        result = self.landmarks.run(image, max(faces, key=lambda d: d.area).roi())
-        for _ in range(2):  # refined from its own landmarks, as the tracker does
-            result = self.landmarks.run(image, result.next_roi())
+        result = self.landmarks.refined(image, max(faces, key=lambda d: d.area).roi())
         return result.points[:, :2].astype(np.float64)
 
     def scores(self, points):

@@ -65,3 +65,12 @@ class LandmarkModel:
         inv = invert_affine(M)
         scale = roi.w / INPUT
         return LandmarkResult(apply_affine(inv, pts[:, :2]), pts[:, 2] * scale, score, roi)
+
+    def refined(self, frame: np.ndarray, roi: Roi, times: int = 2) -> LandmarkResult:
+        """Landmarks in ``roi`` of ``frame``, then run again ``times`` times on the region
+        their own last landmarks give (:meth:`LandmarkResult.next_roi`): on a still image,
+        what the tracker settles on from a detector's coarser box."""
+        result = self.run(frame, roi)
+        for _ in range(times):
+            result = self.run(frame, result.next_roi())
+        return result
