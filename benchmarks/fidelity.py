@@ -16,6 +16,9 @@ standard deviation above 0.05):
   absolute difference; that also with each side measured from its median over the neutral
   frames physrig calibrated on, which leaves out the performer's resting face);
 - L-R gap: |r_Left - r_Right| of the agreement for each Left/Right pair with a side worked;
+- beside the cycle, the same figures for two readings with no render in them
+  (benchmarks/_cycle_bounds.py): physrig's weights through the embedding's model of the
+  tracker, and the performer's own landmark motion moved onto the default head;
 - a contact sheet (input | render at 8 moments) in --out.
 Medians over channels, per clip. Then the rendered neutral default head as MediaPipe reads
 it (eyeBlink and eyeSquint should be near 0), with a one-sided blink that checks the two
@@ -119,7 +122,21 @@ def contact_sheet(clip: Path, render: Path, out: Path, moments: int = 8) -> None
     sheet.save(out)
 
 
-def real_clip(py, task, clip: Path, work: Path, prior: list[str]) -> dict:
+def cycle_figures(seen: dict, other: dict, active: list[str], rest: np.ndarray, n: int) -> tuple[dict, dict, dict]:
+    """Per active channel: Pearson r, the mean absolute difference, and that with each side
+    measured from its median over the ``rest`` frames, of ``other``'s scores against ``seen``'s."""
+    r = {k: pearson(other[k][:n], seen[k][:n]) for k in active}
+    mae = {k: float(np.nanmean(np.abs(other[k][:n] - seen[k][:n]))) for k in active}
+    if not len(rest):
+        return r, mae, dict(mae)
+    rest_mae = {k: float(np.nanmean(np.abs((other[k][:n] - np.nanmedian(other[k][rest]))
+                                           - (seen[k][:n] - np.nanmedian(seen[k][rest]))))) for k in active}
+    return r, mae, rest_mae
+
+
+def real_clip(py, task, clip: Path, work: Path, prior: list[str], head) -> dict:
+    from tracking import load_track
+
     render = work / f"{clip.stem}.mp4"
     weights_csv = work / f"{clip.stem}.csv"
     physrig("animate", clip, "--layout", "render", "-o", render, "--csv", weights_csv, "--csv-fps", "source",
@@ -131,17 +148,19 @@ def real_clip(py, task, clip: Path, work: Path, prior: list[str]) -> dict:
     n = min(len(next(iter(seen.values()))), len(next(iter(ours.values()))), len(next(iter(cycle.values()))))
     active = [k for k, v in seen.items() if np.nanstd(v[:n]) > ACTIVE_STD and k in ours]
     agree = {k: pearson(ours[k][:n], seen[k][:n]) for k in seen if k in ours}
-    cyc = {k: pearson(cycle[k][:n], seen[k][:n]) for k in active}
-    mae = {k: float(np.nanmean(np.abs(cycle[k][:n] - seen[k][:n]))) for k in active}
-    # The same, each side measured from its own reading of the performer's neutral frames
+    # Each side is also measured from its own reading of the performer's neutral frames
     # (those physrig calibrated on): what is left when the performer's resting face (brows
     # that read raised at rest) is not asked of the character.
     rest = np.array([f for f in report["fit"].get("calibration_frames", []) if f < n], dtype=int)
-    if len(rest):
-        rest_mae = {k: float(np.nanmean(np.abs((cycle[k][:n] - np.nanmedian(cycle[k][rest]))
-                                               - (seen[k][:n] - np.nanmedian(seen[k][rest]))))) for k in active}
-    else:
-        rest_mae = dict(mae)
+    cyc, mae, rest_mae = cycle_figures(seen, cycle, active, rest, n)
+    # The same two readings with no render in them (benchmarks/_cycle_bounds.py).
+    track = work / f"{clip.stem}.track.npz"
+    physrig("track", clip, "-o", track)
+    weights = np.stack([ours[k][:n] for k in head.rig.names], axis=1)
+    bounds = {"through the embedding's model": cycle_figures(seen, head.through_model(weights), active, rest, n),
+              "the performer's own landmark motion on the head": cycle_figures(
+                  seen, head.performer_motion(load_track(track).landmarks[:n], rest if len(rest) else np.arange(n)),
+                  active, rest, n)}
     gaps = {}
     for k in active:
         other = pair(k)
@@ -149,7 +168,7 @@ def real_clip(py, task, clip: Path, work: Path, prior: list[str]) -> dict:
             gaps[k.replace("Left", "").replace("Right", "")] = abs(agree[k] - agree[other])
     contact_sheet(clip, render, work / f"{clip.stem}_sheet.png")
     return {"clip": clip.stem, "active": active, "agree": {k: agree[k] for k in active}, "cycle": cyc, "mae": mae,
-            "gaps": gaps, "rtf": report["realtime_factor"], "frames": n, "rest_mae": rest_mae}
+            "gaps": gaps, "rtf": report["realtime_factor"], "frames": n, "rest_mae": rest_mae, "bounds": bounds}
 
 
 def print_clip(r: dict) -> None:
@@ -158,6 +177,9 @@ def print_clip(r: dict) -> None:
           f"cycle r {med(r['cycle']):.2f}, cycle MAE {np.mean(list(r['mae'].values())):.3f} "
           f"(from each side's rest {np.mean(list(r['rest_mae'].values())):.3f}), L-R gap {med(r['gaps']):.2f}; animate RTF {r['rtf']:.2f}", flush=True)
     print("    " + ", ".join(f"{k} {r['agree'][k]:.2f}/{r['cycle'][k]:.2f}/{r['mae'][k]:.2f}" for k in r["active"]))
+    print("    without a render, the cycle " + "; ".join(
+        f"{name}: r {med(c):.2f}, MAE {np.mean(list(m.values())):.3f} (from rest {np.mean(list(q.values())):.3f})"
+        for name, (c, m, q) in r["bounds"].items()))
 
 
 def neutral_check(py, task, work: Path) -> None:
@@ -252,9 +274,11 @@ def main() -> None:
     t0 = time.perf_counter()
     print("channel figures: agreement r / cycle r / cycle MAE", flush=True)
     if not args.no_real:
-        results = []
+        from _cycle_bounds import HeadReader
+
+        results, head = [], HeadReader()
         for clip in args.clips or sorted(FOOTAGE.glob("*.mp4")):
-            results.append(real_clip(py, task, clip, args.out, prior))
+            results.append(real_clip(py, task, clip, args.out, prior, head))
             print_clip(results[-1])
         med = lambda key: np.median([np.median(list(r[key].values())) for r in results])  # noqa: E731
         print(f"median over clips: agreement r {med('agree'):.2f}, cycle r {med('cycle'):.2f}, "
