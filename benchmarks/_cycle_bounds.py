@@ -28,7 +28,7 @@ class HeadReader:
     neutral, the embedding's model of the tracker, and the blendshape network."""
 
     def __init__(self):
-        from physrig.axes import CV_TO_GL
+        from _pose_anchors import camera_from_rig, track_still
         from physrig.paths import face_model_dir
         from pipeline._embed import default_embedded_rig
         from pipeline._look import render_options
@@ -42,13 +42,10 @@ class HeadReader:
         with FaceRenderer(rig.neutral, rig.faces, rig.face_part, list(rig.part_names), render_options(640, 480),
                           depth=False, paint=face_paint(rig)) as renderer:
             image = renderer.render(rig.neutral).color
-            K, world = renderer.camera.intrinsics(), np.linalg.inv(renderer.camera.pose)
-        detector = FaceDetector(models / "face_detector.onnx")
-        landmarks = LandmarkModel(models / "face_landmarks_detector.onnx")
-        face = max(detector.detect(image), key=lambda d: d.area)
-        self.neutral = landmarks.refined(image, face.roi()).points[:, :2].astype(np.float64)
-        self.fitter = SubspaceFitter(rig, K)
-        self.R, self.t = CV_TO_GL @ world[:3, :3], CV_TO_GL @ world[:3, 3]
+            self.fitter = SubspaceFitter(rig, renderer.camera.intrinsics())
+            self.R, self.t = camera_from_rig(renderer.camera, np.eye(4))
+        self.neutral = track_still(FaceDetector(models / "face_detector.onnx"),
+                                   LandmarkModel(models / "face_landmarks_detector.onnx"), image)
 
     def _read(self, frames) -> dict[str, np.ndarray]:
         from tracking import SCORE_NAMES

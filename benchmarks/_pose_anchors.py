@@ -24,9 +24,21 @@ from pathlib import Path
 import numpy as np
 
 from chain import rotation_error_deg
+from physrig.axes import CV_TO_GL  # MediaPipe's matrix is in OpenGL's axes, as the renderer's camera is
 
-#: OpenCV's camera axes (x right, y down, z forward) to OpenGL's, which MediaPipe's matrix uses.
-CV_TO_GL = np.diag([1.0, -1.0, -1.0])
+
+def camera_from_rig(camera, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The fit's camera-from-rig pose (R, t) of the head drawn at ``pose`` (4, 4, rig to
+    world) by the renderer's ``camera``."""
+    world = np.linalg.inv(camera.pose) @ pose
+    return CV_TO_GL @ world[:3, :3], CV_TO_GL @ world[:3, 3]
+
+
+def track_still(detector, landmarks, image: np.ndarray) -> np.ndarray:
+    """The landmarks (478, 2) of the largest face the detector finds in ``image``, refined
+    as the embedding was built (:meth:`tracking.LandmarkModel.refined`)."""
+    face = max(detector.detect(image), key=lambda d: d.area)
+    return landmarks.refined(image, face.roi()).points[:, :2].astype(np.float64)
 
 
 def rotations_with_true_weights(rig, landmarks: np.ndarray, truth: dict) -> np.ndarray:
@@ -80,7 +92,6 @@ def view_model_errors(rig) -> dict[str, tuple[float, float]]:
     of the embedding's model of the neutral's landmarks (surface points plus view offsets)
     and of the surface points alone, against the tracker on renders as animate draws the
     head (640x480), tracked as the embedding was (detection, then two refinements)."""
-    from physrig.axes import CV_TO_GL as to_camera
     from physrig.paths import face_model_dir
     from pipeline._look import render_options
     from pipeline._poses import view_pose
@@ -107,11 +118,8 @@ def view_model_errors(rig) -> dict[str, tuple[float, float]]:
             for yaw, pitch, dx, dy in cases:  # degrees, and metres across and up the picture
                 pose = view_pose(-yaw, pitch)
                 pose[:3, 3] = (dx, dy, 0.0)
-                image = renderer.render(rig.neutral, pose).color
-                result = landmarks.refined(image, max(detector.detect(image), key=lambda d: d.area).roi())
-                seen = result.points[:, :2][fitter.mask]
-                world = np.linalg.inv(renderer.camera.pose) @ pose
-                R, t = to_camera @ world[:3, :3], to_camera @ world[:3, 3]
+                seen = track_still(detector, landmarks, renderer.render(rig.neutral, pose).color)[fitter.mask]
+                R, t = camera_from_rig(renderer.camera, pose)
                 for points, rows in ((fitter.model_points(still, R, t), model), (fitter.shape(still), surface)):
                     u, _ = fitter.project(points, R, t)
                     rows.append(np.mean(np.sum((u[fitter.mask] - seen) ** 2, axis=1)))

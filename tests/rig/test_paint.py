@@ -56,8 +56,8 @@ def test_lips_brows_and_lash_lines_are_where_a_face_has_them(embedded):
     # A character with no eyes (its skin covers them) gets no lash line: it would read as shut.
     from dataclasses import replace
 
-    eyeless = replace(embedded, part_names=[n.replace("eye", "ball") for n in embedded.part_names])
-    assert (face_paint(eyeless)[lashes] == 1.0).all() and np.allclose(face_paint(eyeless)[brows], paint[brows])
+    eyeless = face_paint(replace(embedded, part_names=[n.replace("eye", "ball") for n in embedded.part_names]))
+    assert (eyeless[lashes] == 1.0).all() and np.allclose(eyeless[brows], paint[brows])
     # Nothing off the skin is painted but the mouth's inside, which is only shaded (grey).
     skin = embedded.vertices_of_part("skin")
     off = np.setdiff1d(np.arange(len(V)), skin)
